@@ -1,0 +1,160 @@
+"""The Gymnasium env: one task on one robot, with the Dict observation of DESIGN §4."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from kgm3po.envs.language import EMBED_DIM, embed
+from kgm3po.sim.backend import MujocoBackend
+from kgm3po.sim.controller import ControllerConfig
+from kgm3po.sim.rendering import RENDER_MODES
+from kgm3po.sim.robots import ROBOTS
+from kgm3po.sim.scene import SCAN_CAMERAS, WRIST_CAMERA, CameraConfig, SceneBuilder, SimConfig
+from kgm3po.tasks import TASK_ORDER, TaskConfig, task_class
+from kgm3po.tasks.rewards import RewardContext, RewardManager
+
+OBS_MODES = ("camera", "state")
+MAX_ARM_DOF = 7
+PROPRIO_DIM = 2 * MAX_ARM_DOF + 3 + 4 + 1
+"""Joint positions and velocities (zero-padded to 7), TCP position and quaternion, gripper opening."""
+
+
+def check_choice(kind: str, value: str, valid: tuple[str, ...] | list[str]) -> None:
+    """One-line ``ValueError`` naming the bad value and the valid ones."""
+    if value not in valid:
+        raise ValueError(f"unknown {kind} {value!r}; valid {kind}s: {', '.join(valid)}")
+
+
+class ManipulationEnv(gym.Env):
+    """``kgm3po/<Task>-<Robot>-v0``.
+
+    Observation (``obs_mode="camera"``): ``rgb`` (3, H, W) uint8 wrist image, ``proprio`` (22,) float32,
+    ``goal`` (384,) float32 sentence embedding of the goal, ``task_id`` (5,) one-hot. ``obs_mode="state"``
+    replaces ``rgb`` by ``state``, the task's privileged state vector (no rendering).
+    Action: (7,) in [-1, 1], see ``kgm3po.sim.controller``. ``info`` has ``success``, ``goal``,
+    ``reward_terms`` and ``privileged`` (the task's evaluation quantities).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        task: str = "pick-cube",
+        robot: str = "franka",
+        obs_mode: str = "camera",
+        render_quality: str = "fast",
+        image_size: int = 64,
+        render_mode: str | None = None,
+        task_config: TaskConfig | None = None,
+        controller: ControllerConfig | None = None,
+    ) -> None:
+        check_choice("robot", robot, list(ROBOTS))
+        check_choice("obs mode", obs_mode, OBS_MODES)
+        check_choice("render mode", render_quality, RENDER_MODES)
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"unknown render_mode {render_mode!r}; valid: rgb_array")
+        if not 16 <= image_size <= 512:
+            raise ValueError(f"image_size {image_size} out of range; allowed 16..512")
+        self.task = task_class(task)(task_config)
+        self.robot_name, self.obs_mode, self.render_quality = robot, obs_mode, render_quality
+        self.render_mode = render_mode
+        builder = SceneBuilder(robot, SimConfig(camera=CameraConfig(width=image_size, height=image_size)))
+        self.task.build(builder)
+        scene = builder.compile(np.array(self.task.home_tcp_pos), self.task.home_tcp_quat)
+        self.sim = MujocoBackend(scene, controller)
+        self.task.bind(self.sim)
+        self.rewards = RewardManager(self.task.reward_terms())
+        self.horizon = self.task.horizon
+        self._wrist = scene.model.camera(WRIST_CAMERA).id
+        self._task_onehot = np.zeros(len(TASK_ORDER), np.float32)
+        self._task_onehot[TASK_ORDER.index(self.task.task_id)] = 1.0
+        spaces: dict[str, gym.Space] = {}
+        if obs_mode == "camera":
+            spaces["rgb"] = gym.spaces.Box(0, 255, (3, image_size, image_size), np.uint8)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (7,), np.float32)
+        spaces["proprio"] = gym.spaces.Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float32)
+        spaces["goal"] = gym.spaces.Box(-1.0, 1.0, (EMBED_DIM,), np.float32)
+        spaces["task_id"] = gym.spaces.Box(0.0, 1.0, (len(TASK_ORDER),), np.float32)
+        self._steps = 0
+        self._goal_vec = np.zeros(EMBED_DIM, np.float32)
+        self._eval: dict[str, float] = {}
+        if obs_mode == "state":
+            self.sim.reset(scene.home_qpos)
+            self.task.reset(self.sim, np.random.default_rng(0))
+            n = self.task.privileged_state(self.sim).shape[0]
+            spaces["state"] = gym.spaces.Box(-np.inf, np.inf, (n,), np.float32)
+        self.observation_space = gym.spaces.Dict(spaces)
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self.sim.reset(self.sim.scene.home_qpos)
+        self.task.reset(self.sim, self.np_random)
+        self.sim.forward()
+        self.sim.controller.reset(self.sim.data)
+        self._steps = 0
+        self._goal_vec = embed(self.task.goal).astype(np.float32)
+        self._eval = self.task.evaluate(self.sim)
+        return self._observation(), self._info({})
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (7,):
+            raise ValueError(f"action must have shape (7,), got {np.shape(action)}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action contains NaN or inf: {a.tolist()}")
+        a = np.clip(a, -1.0, 1.0)
+        q_prev = self.sim.arm_qpos()
+        prev = self._eval
+        self.sim.step(a)
+        self._steps += 1
+        self._eval = self.task.evaluate(self.sim)
+        ctx = RewardContext(prev=prev, cur=self._eval, action=a, q_prev=q_prev, q_cur=self.sim.arm_qpos())
+        reward, terms = self.rewards.compute(ctx)
+        terminated = bool(self._eval["success"] or self._eval["failure"])
+        truncated = bool(self._steps >= self.horizon and not terminated)
+        return self._observation(), reward, terminated, truncated, self._info(terms)
+
+    def render(self):
+        """Wrist view and the first scan view side by side, full quality (``rgb_array``)."""
+        size = 256
+        views = [self.sim.render(cam, size, size, "full").rgb for cam in (WRIST_CAMERA, SCAN_CAMERAS[0])]
+        return np.concatenate(views, axis=1)
+
+    def close(self) -> None:
+        self.sim.close()
+
+    # ------------------------------------------------------------------ helpers
+    def _proprio(self) -> np.ndarray:
+        out = np.zeros(PROPRIO_DIM, np.float32)
+        dof = len(self.sim.arm_qadr)
+        out[:dof] = self.sim.arm_qpos()
+        out[MAX_ARM_DOF : MAX_ARM_DOF + dof] = self.sim.arm_qvel()
+        pos, quat = self.sim.tcp_pose()
+        out[2 * MAX_ARM_DOF : 2 * MAX_ARM_DOF + 3] = pos
+        out[2 * MAX_ARM_DOF + 3 : 2 * MAX_ARM_DOF + 7] = quat
+        out[-1] = self.sim.gripper_opening()
+        return out
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        obs: dict[str, np.ndarray] = {}
+        if self.obs_mode == "camera":
+            rgb = self.sim.render(self._wrist, mode=self.render_quality).rgb
+            obs["rgb"] = np.ascontiguousarray(rgb.transpose(2, 0, 1))
+        else:
+            obs["state"] = self.task.privileged_state(self.sim).astype(np.float32)
+        obs["proprio"] = self._proprio()
+        obs["goal"] = self._goal_vec.copy()
+        obs["task_id"] = self._task_onehot.copy()
+        return obs
+
+    def _info(self, terms: dict[str, float]) -> dict[str, Any]:
+        return {
+            "success": bool(self._eval["success"]),
+            "goal": self.task.goal,
+            "reward_terms": terms,
+            "privileged": dict(self._eval),
+        }

@@ -1,0 +1,169 @@
+"""Camera rendering: RGB (uint8), metric depth and instance segmentation, plus intrinsics and poses.
+
+Conventions (what the scene graph builds on): images are row-major with row 0 at the top. ``intrinsics``
+is the OpenCV pinhole matrix K (x right, y down, z forward; pixel centres at integer coordinates) and
+``camera_pose`` is the 4x4 world-from-camera transform of that OpenCV frame, so a pixel (u, v) with depth
+d back-projects to ``pose @ [d (u - cx) / fx, d (v - cy) / fy, d, 1]``. Depth is the distance along the
+optical axis (z), in metres.
+
+Render modes: ``fast`` draws collision / proxy geometry (geom groups 0, 1, 3, 4) with no shadows,
+reflections, skybox or multisampling — the training mode; ``full`` draws the visual meshes (groups 0-2)
+with shadows and 4x multisampling — for videos and figures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from kgm3po.sim.gl import gl_context
+
+RENDER_MODES = ("fast", "full")
+_FLIP_YZ = np.diag([1.0, -1.0, -1.0])
+
+
+@dataclass
+class Frame:
+    """One camera image; fields not requested are ``None``."""
+
+    rgb: np.ndarray | None = None
+    """(H, W, 3) uint8."""
+    depth: np.ndarray | None = None
+    """(H, W) float32 metres along the optical axis."""
+    segmentation: np.ndarray | None = None
+    """(H, W) int32 instance ids (-1: background)."""
+
+
+def intrinsics(model: mujoco.MjModel, camera: int, width: int, height: int) -> np.ndarray:
+    """OpenCV intrinsic matrix of a MuJoCo camera rendered at ``width`` x ``height``."""
+    fovy = np.deg2rad(model.cam_fovy[camera])
+    f = 0.5 * height / np.tan(0.5 * fovy)
+    return np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+
+
+def camera_pose(data: mujoco.MjData, camera: int) -> np.ndarray:
+    """World-from-camera 4x4 transform of the OpenCV camera frame."""
+    pose = np.eye(4)
+    pose[:3, :3] = data.cam_xmat[camera].reshape(3, 3) @ _FLIP_YZ
+    pose[:3, 3] = data.cam_xpos[camera]
+    return pose
+
+
+def backproject(depth: np.ndarray, K: np.ndarray, pose: np.ndarray, pixels: np.ndarray | None = None) -> np.ndarray:
+    """World points (N, 3) of the given (N, 2) ``[u, v]`` pixels, or of every pixel when ``pixels`` is None."""
+    if pixels is None:
+        v, u = np.indices(depth.shape)
+        u, v = u.ravel(), v.ravel()
+    else:
+        u, v = pixels[:, 0], pixels[:, 1]
+    d = depth[v, u].astype(np.float64)
+    pts = np.stack([(u - K[0, 2]) * d / K[0, 0], (v - K[1, 2]) * d / K[1, 1], d], axis=1)
+    return pts @ pose[:3, :3].T + pose[:3, 3]
+
+
+class Renderer:
+    """Offscreen renderer for one model at one resolution and render mode."""
+
+    def __init__(self, model: mujoco.MjModel, width: int, height: int, mode: str = "fast",
+                 geom_instance: np.ndarray | None = None) -> None:
+        if mode not in RENDER_MODES:
+            raise ValueError(f"unknown render mode {mode!r}; valid modes: {', '.join(RENDER_MODES)}")
+        self.model, self.width, self.height, self.mode = model, width, height, mode
+        self.geom_instance = geom_instance
+        self._gl = gl_context(width, height)
+        vis = model.vis
+        q = vis.quality
+        saved = (vis.global_.offwidth, vis.global_.offheight, q.offsamples, q.numslices, q.numstacks, q.numquads)
+        vis.global_.offwidth, vis.global_.offheight = width, height
+        if mode == "fast":
+            # Coarse tessellation of capsules/cylinders (the fingers are two dozen capsules) and no MSAA.
+            q.offsamples, q.numslices, q.numstacks, q.numquads = 0, 8, 2, 1
+        else:
+            q.offsamples = 4
+        try:
+            self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        finally:
+            vis.global_.offwidth, vis.global_.offheight = saved[0], saved[1]
+            q.offsamples, q.numslices, q.numstacks, q.numquads = saved[2:]
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        self._scene = mujoco.MjvScene(model, maxgeom=1000)
+        self._opt = mujoco.MjvOption()
+        groups = (1, 1, 0, 1, 1, 0) if mode == "fast" else (1, 1, 1, 0, 0, 0)
+        self._opt.geomgroup[:] = groups
+        self._opt.sitegroup[:] = 0  # sites are markers for code, not scenery
+        flags = self._scene.flags
+        fast = mode == "fast"
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = not fast
+        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+        flags[mujoco.mjtRndFlag.mjRND_FOG] = False
+        self._cam = mujoco.MjvCamera()
+        self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._rect = mujoco.MjrRect(0, 0, width, height)
+        self._rgb = np.empty((height, width, 3), np.uint8)
+        self._zbuf = np.empty((height, width), np.float32)
+        extent = model.stat.extent
+        self._near = np.float64(np.float32(model.vis.map.znear * extent))
+        self._far = np.float64(np.float32(model.vis.map.zfar * extent))
+
+    def render(self, data: mujoco.MjData, camera: int, rgb: bool = True, depth: bool = False,
+               segmentation: bool = False) -> Frame:
+        """Render one camera; RGB and depth share one pass, segmentation takes a second."""
+        self._gl.make_current()
+        self._cam.fixedcamid = camera
+        mujoco.mjv_updateScene(self.model, data, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        frame = Frame()
+        if rgb or depth:
+            mujoco.mjr_render(self._rect, self._scene, self._ctx)
+            mujoco.mjr_readPixels(self._rgb if rgb else None, self._zbuf if depth else None, self._rect, self._ctx)
+            if rgb:
+                frame.rgb = self._rgb[::-1].copy()
+            if depth:
+                frame.depth = self._metric_depth(self._zbuf[::-1])
+        if segmentation:
+            frame.segmentation = self._segment()
+        return frame
+
+    def _metric_depth(self, zbuf: np.ndarray) -> np.ndarray:
+        # Reverse-Z perspective depth buffer (MuJoCo >= 3.3): z = near * (far - d) / (d * (far - near)) ...
+        # solved for d: d = near * far / (near + z * (far - near)).
+        n, f = self._near, self._far
+        return (n * f / (n + zbuf.astype(np.float64) * (f - n))).astype(np.float32)
+
+    def _segment(self) -> np.ndarray:
+        flags = self._scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+        flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+        try:
+            mujoco.mjr_render(self._rect, self._scene, self._ctx)
+            mujoco.mjr_readPixels(self._rgb, None, self._rect, self._ctx)
+        finally:
+            flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = False
+            flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = False
+        ids = self._rgb[::-1].astype(np.int32)
+        segid = ids[..., 0] + (ids[..., 1] << 8) + (ids[..., 2] << 16)
+        lut = np.full(self._scene.ngeom + 1, -1, dtype=np.int32)
+        for i in range(self._scene.ngeom):
+            g = self._scene.geoms[i]
+            if g.objtype == mujoco.mjtObj.mjOBJ_GEOM and g.segid >= 0:
+                lut[g.segid + 1] = self.geom_instance[g.objid] if self.geom_instance is not None else g.objid
+        return lut[np.clip(segid, 0, self._scene.ngeom)]
+
+    def close(self) -> None:
+        """Free the GL resources in this renderer's own context (freeing them in whichever context is
+        current would delete another renderer's buffers)."""
+        ctx = getattr(self, "_ctx", None)
+        if ctx is not None:
+            self._gl.make_current()
+            ctx.free()
+            self._ctx = None
+            self._gl.free()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: GL may already be gone
+            pass

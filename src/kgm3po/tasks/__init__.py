@@ -1,0 +1,20 @@
+"""Tasks: objects, randomisation, success, reward terms and scripted experts (DESIGN §3)."""
+
+from __future__ import annotations
+
+from kgm3po.tasks.base import SPLITS, Expert, Task, TaskConfig
+from kgm3po.tasks.pick_cube import PickCube
+
+TASKS: dict[str, type[Task]] = {cls.task_id: cls for cls in (PickCube,)}
+TASK_ORDER = ("pick-cube", "pick-place", "open-cabinet", "po-pick", "po-pick-place")
+"""Index order of the ``task_id`` one-hot; fixed even while some tasks are still being added."""
+
+
+def task_class(name: str) -> type[Task]:
+    """The task registered under ``name``; raises ``ValueError`` listing the valid names."""
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(TASKS)}")
+    return TASKS[name]
+
+
+__all__ = ["SPLITS", "TASKS", "TASK_ORDER", "Expert", "Task", "TaskConfig", "task_class"]

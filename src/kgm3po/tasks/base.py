@@ -1,0 +1,131 @@
+"""The task interface: scene contents, randomisation, evaluation, reward terms and a scripted expert.
+
+A task adds its objects to a ``SceneBuilder``; at every reset it randomises them and draws a language
+goal; ``evaluate()`` returns success plus every quantity the reward and the expert read. Tasks never
+touch the env or the observation: they see the simulation through ``MujocoBackend`` only.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import mujoco
+import numpy as np
+
+from kgm3po.sim.backend import MujocoBackend
+from kgm3po.sim.geometry import yaw_quat
+from kgm3po.sim.scene import DOWN_QUAT, SceneBuilder
+from kgm3po.tasks.rewards import RewardTerm
+
+SPLITS = ("train", "novel")
+
+
+@dataclass
+class TaskConfig:
+    """Per-task settings; tasks subclass it with their own fields."""
+
+    split: str = "train"
+    """``train`` or ``novel`` (held-out colours, sizes and layouts)."""
+    reward_terms: list[RewardTerm] | None = None
+    """Override the task's default reward terms (None: the task's defaults)."""
+    extra: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.split not in SPLITS:
+            raise ValueError(f"unknown split {self.split!r}; valid splits: {', '.join(SPLITS)}")
+
+
+class Expert(ABC):
+    """A scripted policy with privileged state; ``act`` returns a 7-d action in [-1, 1]."""
+
+    def reset(self) -> None:  # noqa: B027 - optional hook
+        """Forget per-episode state."""
+
+    @abstractmethod
+    def act(self, sim: MujocoBackend, task: Task) -> np.ndarray: ...
+
+
+class Task(ABC):
+    """Base class of the five tasks (see each subclass's docstring for Task / Randomisation / Success)."""
+
+    task_id: ClassVar[str]
+    """CLI / registry name, e.g. ``pick-cube``."""
+    env_name: ClassVar[str]
+    """CamelCase name used in env ids, e.g. ``PickCube``."""
+    horizon: ClassVar[int]
+    partially_observable: ClassVar[bool] = False
+    goal_templates: ClassVar[tuple[str, ...]]
+    config_cls: ClassVar[type[TaskConfig]] = TaskConfig
+    home_tcp_pos: ClassVar[tuple[float, float, float]] = (0.45, 0.0, 0.22)
+    home_tcp_quat: ClassVar[np.ndarray] = DOWN_QUAT
+
+    def __init__(self, config: TaskConfig | None = None) -> None:
+        self.config = config or self.config_cls()
+        self.goal = ""
+        self.sim: MujocoBackend | None = None
+
+    # ---------------------------------------------------------------- construction
+    @abstractmethod
+    def build(self, builder: SceneBuilder) -> None:
+        """Add this task's objects to the scene."""
+
+    def bind(self, sim: MujocoBackend) -> None:
+        """Called once the scene is compiled; cache ids here."""
+        self.sim = sim
+
+    @abstractmethod
+    def default_reward_terms(self) -> list[RewardTerm]: ...
+
+    def reward_terms(self) -> list[RewardTerm]:
+        return self.config.reward_terms or self.default_reward_terms()
+
+    # ---------------------------------------------------------------- episode
+    @abstractmethod
+    def reset(self, sim: MujocoBackend, rng: np.random.Generator) -> None:
+        """Randomise the scene (the robot is already at home) and set ``self.goal``."""
+
+    @abstractmethod
+    def evaluate(self, sim: MujocoBackend) -> dict[str, float]:
+        """``success``, ``failure``, ``potential``, ``collision`` and the quantities they are made of."""
+
+    @abstractmethod
+    def privileged_state(self, sim: MujocoBackend) -> np.ndarray:
+        """Flat float vector of the task-relevant true state (target first)."""
+
+    @abstractmethod
+    def expert(self) -> Expert: ...
+
+    @classmethod
+    @abstractmethod
+    def goal_strings(cls) -> list[str]:
+        """Every goal string this task can draw (the goal-embedding table is built from these)."""
+
+    # ---------------------------------------------------------------- helpers for subclasses
+    @staticmethod
+    def set_free_pose(sim: MujocoBackend, body: int, pos: np.ndarray, yaw: float) -> None:
+        """Place a free body at ``pos`` with heading ``yaw`` (zero velocity)."""
+        model = sim.model
+        joint = model.body_jntadr[body]
+        qadr, dadr = model.jnt_qposadr[joint], model.jnt_dofadr[joint]
+        sim.data.qpos[qadr : qadr + 3] = pos
+        sim.data.qpos[qadr + 3 : qadr + 7] = yaw_quat(yaw)
+        sim.data.qvel[dadr : dadr + 6] = 0.0
+
+    @staticmethod
+    def set_rgba(sim: MujocoBackend, geom_name: str, rgba: tuple[float, ...]) -> None:
+        sim.model.geom_rgba[mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, geom_name)] = rgba
+
+
+def sample_separated(rng: np.random.Generator, n: int, low: np.ndarray, high: np.ndarray, min_dist: float,
+                     tries: int = 1000) -> np.ndarray:
+    """``n`` xy points uniform in a box, pairwise at least ``min_dist`` apart (rejection sampling)."""
+    points: list[np.ndarray] = []
+    for _ in range(tries):
+        p = rng.uniform(low, high)
+        if all(np.linalg.norm(p - q) >= min_dist for q in points):
+            points.append(p)
+            if len(points) == n:
+                return np.array(points)
+    raise RuntimeError(f"could not place {n} objects {min_dist} m apart in {low}..{high}")

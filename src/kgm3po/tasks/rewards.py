@@ -1,0 +1,110 @@
+"""Reward terms of the general formula, as named records (function, weight, parameters).
+
+    r = a_succ 1[success] + g_Phi (Phi(s') - Phi(s)) + beta . dpsi - l_a |a|^2 - l_j |q' - q|^2
+        - l_c 1[collision] - l_t
+
+Each term is a ``RewardTerm``; its function reads the quantities ``Task.evaluate()`` returned before and
+after the step (plus the action and joint positions). Signed weights live in config, so a task or a
+curriculum changes a weight without touching code, and every weighted term is reported in ``info``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RewardContext:
+    """What a reward term may read."""
+
+    prev: Mapping[str, float]
+    cur: Mapping[str, float]
+    action: np.ndarray
+    q_prev: np.ndarray
+    q_cur: np.ndarray
+
+
+TermFn = Callable[[RewardContext, Mapping[str, float]], float]
+
+
+def success(ctx: RewardContext, params: Mapping[str, float]) -> float:
+    """1 when the task is solved after the step."""
+    return float(ctx.cur["success"])
+
+
+def potential(ctx: RewardContext, params: Mapping[str, float]) -> float:
+    """Change of the staged potential Phi (potential-based shaping)."""
+    return float(ctx.cur["potential"] - ctx.prev["potential"])
+
+
+def events(ctx: RewardContext, params: Mapping[str, float]) -> float:
+    """beta . dpsi: weighted increments of event indicators (params map event name -> beta)."""
+    return float(sum(beta * (float(ctx.cur[k]) - float(ctx.prev[k])) for k, beta in params.items()))
+
+
+def action_l2(ctx: RewardContext, params: Mapping[str, float]) -> float:
+    """|a|^2."""
+    return float(np.dot(ctx.action, ctx.action))
+
+
+def joint_motion_l2(ctx: RewardContext, params: Mapping[str, float]) -> float:
+    """|q' - q|^2 over the arm joints."""
+    d = ctx.q_cur - ctx.q_prev
+    return float(np.dot(d, d))
+
+
+def collision(ctx: RewardContext, params: Mapping[str, float]) -> float:
+    """1 when the arm touches the table, a wall or a cabinet body."""
+    return float(ctx.cur["collision"])
+
+
+def time_penalty(ctx: RewardContext, params: Mapping[str, float]) -> float:
+    """A constant 1 per step."""
+    return 1.0
+
+
+@dataclass(frozen=True)
+class RewardTerm:
+    """One named term: ``weight * fn(ctx, params)``."""
+
+    name: str
+    fn: TermFn
+    weight: float
+    params: Mapping[str, float] = field(default_factory=dict)
+
+
+def default_terms(events_beta: Mapping[str, float], success_weight: float = 10.0) -> list[RewardTerm]:
+    """The general formula with this project's default weights (events differ per task)."""
+    return [
+        RewardTerm("success", success, success_weight),
+        RewardTerm("potential", potential, 5.0),
+        RewardTerm("events", events, 1.0, dict(events_beta)),
+        RewardTerm("action", action_l2, -0.01),
+        RewardTerm("joint_motion", joint_motion_l2, -0.01),
+        RewardTerm("collision", collision, -0.5),
+        RewardTerm("time", time_penalty, -0.01),
+    ]
+
+
+class RewardManager:
+    """Evaluates the terms; weights can be changed at run time (curriculum)."""
+
+    def __init__(self, terms: list[RewardTerm]) -> None:
+        names = [t.name for t in terms]
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicate reward term names: {names}")
+        self.terms = {t.name: t for t in terms}
+
+    def set_weight(self, name: str, weight: float) -> None:
+        if name not in self.terms:
+            raise ValueError(f"unknown reward term {name!r}; terms: {', '.join(self.terms)}")
+        t = self.terms[name]
+        self.terms[name] = RewardTerm(t.name, t.fn, float(weight), t.params)
+
+    def compute(self, ctx: RewardContext) -> tuple[float, dict[str, float]]:
+        """Total reward and each weighted term."""
+        parts = {name: t.weight * t.fn(ctx, t.params) for name, t in self.terms.items()}
+        return float(sum(parts.values())), parts
