@@ -135,6 +135,15 @@ def franka_spec() -> tuple[mujoco.MjSpec, RobotInfo]:
         act.ctrllimited = 1
         act.forcerange = [-40.0, 40.0]
         act.forcelimited = 1
+    for finger in ("panda0_leftfinger", "panda0_rightfinger"):
+        # The pads are two dozen capsules: keep them for contact, draw the 32-face finger mesh in fast mode.
+        for geom in spec.body(finger).geoms:
+            if geom.group == COLLISION_GROUP:
+                geom.group = HIDDEN_COLLISION_GROUP
+            elif geom.type == mujoco.mjtGeom.mjGEOM_MESH:
+                spec.body(finger).add_geom(type=geom.type, meshname=geom.meshname, pos=geom.pos, quat=geom.quat,
+                                           contype=0, conaffinity=0, group=PROXY_GROUP, rgba=[0.5, 0.6, 0.7, 1.0],
+                                           mass=0.0, density=0.0)
     link7 = spec.body("panda0_link7")
     # Between the finger pads, 1.5 cm short of the fingertips; rotated like the hand so y is the slide axis.
     link7.add_site(name="tcp", pos=[0, 0, 0.2454], quat=[0.92388, 0, 0, -0.382683], size=[0.005] * 3, group=5)
