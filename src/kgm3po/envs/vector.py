@@ -14,6 +14,8 @@ batch of trajectories bit for bit, whatever the number of workers.
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import multiprocessing as mp
 import os
 import traceback
@@ -130,7 +132,7 @@ class BatchedVectorEnv(VectorEnv):
         self._shm = create_shared_memory(self.single_observation_space, n=self.num_envs, ctx=ctx)
         self._obs = read_from_shared_memory(self.single_observation_space, self._shm, n=self.num_envs)
         bounds = np.linspace(0, self.num_envs, max(num_workers, 1) + 1).round().astype(int)
-        self._slices = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        self._slices = [slice(a, b) for a, b in itertools.pairwise(bounds)]
         self._local: _EnvGroup | None = None
         self._pipes: list[Any] = []
         self._procs: list[Any] = []
@@ -220,10 +222,8 @@ class BatchedVectorEnv(VectorEnv):
         if self._local is not None:
             self._local.close()
         for pipe in self._pipes:
-            try:
+            with contextlib.suppress(BrokenPipeError, OSError):
                 pipe.send(("close", None))
-            except (BrokenPipeError, OSError):
-                pass
         for proc in self._procs:
             proc.join(timeout=10)
             if proc.is_alive():

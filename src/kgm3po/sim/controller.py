@@ -29,8 +29,8 @@ class ControllerConfig:
     """Rotation of a full-scale action (rad)."""
     damping: float = 0.05
     """DLS damping lambda."""
-    iterations: int = 3
-    """IK iterations per control step (each re-linearises at the iterate)."""
+    iterations: int = 2
+    """IK iterations per control step (each re-linearises at the iterate; warm-started from the last targets)."""
     null_space_gain: float = 0.3
     """Pull towards the home posture in the Jacobian's null space (redundant arms only)."""
     max_lead: float = 0.1
@@ -67,6 +67,9 @@ class DiffIKController:
         self._scratch = mujoco.MjData(m)
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
+        self._jac = np.zeros((6, len(joints)))
+        self._err = np.zeros(6)
+        self._eye = np.eye(len(joints))
         self._ws_low = np.array(self.config.workspace_low)
         self._ws_high = np.array(self.config.workspace_high)
         self.target_pos = np.zeros(3)
@@ -87,40 +90,47 @@ class DiffIKController:
         cfg = self.config
         pos, _ = self.tcp_pose(data)
         target = self.target_pos + action[:3] * cfg.max_pos_step
-        target = np.clip(target, self._ws_low, self._ws_high)
         lead = target - pos
         dist = np.linalg.norm(lead)
         if dist > cfg.max_lead:
             target = pos + lead * (cfg.max_lead / dist)
-        self.target_pos = target
+        self.target_pos = np.clip(target, self._ws_low, self._ws_high)
         rot = action[3:6] * cfg.max_rot_step
         if np.any(rot):
             self.target_quat = quat_mul(axis_angle_to_quat(rot), self.target_quat)
             self.target_quat /= np.linalg.norm(self.target_quat)
-        q = self.solve(data.qpos, self.target_pos, self.target_quat, cfg.iterations)
+        # Warm start from the previous joint targets: they already solve the previous commanded pose.
+        q = self.solve(data.qpos, self.target_pos, self.target_quat, cfg.iterations, q_start=data.ctrl[self.arm_act])
         data.ctrl[self.arm_act] = q
         grip = (float(action[6]) + 1.0) * 0.5
         data.ctrl[self.grip_act] = self.grip_open + grip * (self.grip_closed - self.grip_open)
         return data.ctrl
 
-    def solve(self, qpos: np.ndarray, pos: np.ndarray, quat: np.ndarray, iterations: int) -> np.ndarray:
-        """Arm joint positions that bring the TCP towards (pos, quat), starting from ``qpos``."""
+    def solve(self, qpos: np.ndarray, pos: np.ndarray, quat: np.ndarray, iterations: int,
+              q_start: np.ndarray | None = None) -> np.ndarray:
+        """Arm joint positions that bring the TCP towards (pos, quat), starting from ``q_start`` (default: the
+        arm joints of ``qpos``); the other joints (gripper, objects) are taken from ``qpos``."""
         cfg = self.config
         m, d = self.model, self._scratch
         d.qpos[:] = qpos
-        q = qpos[self.qadr].copy()
-        lam2 = cfg.damping**2
+        q = (qpos[self.qadr] if q_start is None else q_start).copy()
+        d.qpos[self.qadr] = q
+        jac, err, lam2 = self._jac, self._err, cfg.damping**2
         for _ in range(iterations):
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
-            err = np.concatenate([pos - d.site_xpos[self.site], quat_error(quat, mat_to_quat(d.site_xmat[self.site]))])
+            err[:3] = pos - d.site_xpos[self.site]
+            err[3:] = quat_error(quat, mat_to_quat(d.site_xmat[self.site]))
             mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self.site)
-            jac = np.vstack([self._jacp[:, self.dadr], self._jacr[:, self.dadr]])
-            jjt = jac @ jac.T + lam2 * np.eye(6)
-            pinv = jac.T @ np.linalg.solve(jjt, np.eye(6))
-            dq = pinv @ err
+            jac[:3] = self._jacp[:, self.dadr]
+            jac[3:] = self._jacr[:, self.dadr]
+            jjt = jac @ jac.T
+            jjt.flat[::7] += lam2
+            dq = jac.T @ np.linalg.solve(jjt, err)
             if self.null_space:
-                dq += (np.eye(len(q)) - pinv @ jac) @ (cfg.null_space_gain * (self.q_home - q))
+                # (I - J^+ J) projects the posture pull into the (damped) null space of the task
+                proj = self._eye - jac.T @ np.linalg.solve(jjt, jac)
+                dq += proj @ (cfg.null_space_gain * (self.q_home - q))
             q = np.clip(q + dq, self.q_low, self.q_high)
             d.qpos[self.qadr] = q
         return q

@@ -8,7 +8,7 @@ optical axis (z), in metres.
 
 Render modes: ``fast`` draws collision / proxy geometry (geom groups 0, 1, 3, 4) with no shadows,
 reflections, skybox or multisampling — the training mode; ``full`` draws the visual meshes (groups 0-2)
-with shadows and 4x multisampling — for videos and figures.
+with shadows — for videos and figures. Neither multisamples (MSAA would blend depth and ids at edges).
 """
 
 from __future__ import annotations
@@ -77,11 +77,10 @@ class Renderer:
         q = vis.quality
         saved = (vis.global_.offwidth, vis.global_.offheight, q.offsamples, q.numslices, q.numstacks, q.numquads)
         vis.global_.offwidth, vis.global_.offheight = width, height
-        if mode == "fast":
-            # Coarse tessellation of capsules/cylinders (the fingers are two dozen capsules) and no MSAA.
-            q.offsamples, q.numslices, q.numstacks, q.numquads = 0, 8, 2, 1
-        else:
-            q.offsamples = 4
+        # No multisampling in either mode: resolving MSAA blends depth and segmentation ids at object edges.
+        q.offsamples = 0
+        if mode == "fast":  # coarse tessellation of capsules and cylinders
+            q.numslices, q.numstacks, q.numquads = 8, 2, 1
         try:
             self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
         finally:

@@ -17,6 +17,10 @@ from kgm3po.sim.robots import ROBOT_PREFIX, RobotInfo, robot_spec
 TABLE_HALF = (0.6, 0.6, 0.02)
 TABLE_CENTRE = (0.35, 0.0, -0.02)
 OBJECT_GROUP = 0
+# Collision bitmasks: scene geoms collide with everything, robot geoms only with scene geoms (no robot
+# self-collision: the IK keeps the arm in its ordinary posture, and skipping those pairs saves ~10 % physics).
+SCENE_CONTYPE, SCENE_CONAFFINITY = 1, 3
+ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
 SCAN_CAMERAS = ("scan_front_left", "scan_front_right", "scan_side_left", "scan_side_right")
 WRIST_CAMERA = "wrist"
 
@@ -51,7 +55,7 @@ class SimConfig:
 
     @property
     def substeps(self) -> int:
-        return int(round(1.0 / (self.control_hz * self.timestep)))
+        return round(1.0 / (self.control_hz * self.timestep))
 
 
 @dataclass
@@ -105,6 +109,9 @@ class SceneBuilder:
         self._obstacles: list[str] = ["table"]
         self._object_bodies: list[str] = []
         self._add_environment()
+        for geom in robot_mj.geoms:
+            if geom.contype or geom.conaffinity:
+                geom.contype, geom.conaffinity = ROBOT_CONTYPE, ROBOT_CONAFFINITY
         frame = self.spec.worldbody.add_frame()
         self.spec.attach(robot_mj, prefix=ROBOT_PREFIX, frame=frame)
         self._add_wrist_camera()
@@ -113,17 +120,21 @@ class SceneBuilder:
     # ---------------------------------------------------------------- fixed parts
     def _add_environment(self) -> None:
         world = self.spec.worldbody
-        world.add_light(name="key", pos=[0.5, -0.6, 1.6], dir=[-0.1, 0.4, -1.0], diffuse=[0.6] * 3, castshadow=True)
-        world.add_light(name="fill", pos=[0.3, 0.6, 1.4], dir=[0.1, -0.4, -1.0], diffuse=[0.35] * 3, castshadow=False)
-        self.spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
-        self.spec.visual.headlight.diffuse = [0.25, 0.25, 0.25]
+        world.add_light(name="key", pos=[0.5, -0.6, 1.6], dir=[-0.1, 0.4, -1.0], diffuse=[0.45] * 3,
+                        specular=[0.1] * 3, castshadow=True)
+        world.add_light(name="fill", pos=[0.3, 0.6, 1.4], dir=[0.1, -0.4, -1.0], diffuse=[0.25] * 3,
+                        specular=[0.05] * 3, castshadow=False)
+        self.spec.visual.headlight.ambient = [0.3, 0.3, 0.3]
+        self.spec.visual.headlight.diffuse = [0.15, 0.15, 0.15]
+        self.spec.visual.headlight.specular = [0.05, 0.05, 0.05]
         world.add_geom(
             name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], pos=[0, 0, -0.76],
-            rgba=[0.35, 0.37, 0.4, 1], group=OBJECT_GROUP,
+            rgba=[0.35, 0.37, 0.4, 1], group=OBJECT_GROUP, contype=SCENE_CONTYPE, conaffinity=SCENE_CONAFFINITY,
         )
         world.add_geom(
             name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(TABLE_HALF), pos=list(TABLE_CENTRE),
             rgba=[0.62, 0.52, 0.42, 1], group=OBJECT_GROUP, friction=[1.0, 0.005, 0.0001],
+            contype=SCENE_CONTYPE, conaffinity=SCENE_CONAFFINITY,
         )
 
     def _add_wrist_camera(self) -> None:
@@ -163,7 +174,8 @@ class SceneBuilder:
             body.add_freejoint(name=f"{name}_joint")
         body.add_geom(
             name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=list(half_size), rgba=list(rgba), group=OBJECT_GROUP,
-            mass=mass if free else 0.0, friction=[friction, 0.005, 0.0001], condim=4 if free else 3,
+            mass=mass if free else 0.0, friction=[friction, 0.005, 0.0001], condim=3,
+            contype=SCENE_CONTYPE, conaffinity=SCENE_CONAFFINITY,
         )
         self._register(name, obstacle)
         return body

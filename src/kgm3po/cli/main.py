@@ -1,0 +1,190 @@
+"""``kgm3po`` command line. Command names and JSON keys are a public contract.
+
+Bad input (unknown task, robot, mode; out-of-range numbers) prints one line naming what was wrong and
+what is allowed, and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from kgm3po.sim.rendering import RENDER_MODES
+from kgm3po.sim.robots import ROBOTS
+from kgm3po.tasks import TASKS
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """Bad command-line input."""
+
+
+def _choice(kind: str, valid: list[str] | tuple[str, ...]):
+    def parse(value: str) -> str:
+        if value not in valid:
+            raise argparse.ArgumentTypeError(f"unknown {kind} {value!r}; valid {kind}s: {', '.join(valid)}")
+        return value
+
+    parse.__name__ = kind
+    return parse
+
+
+def _positive(name: str):
+    def parse(value: str) -> int:
+        try:
+            n = int(value)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise argparse.ArgumentTypeError(f"must be a positive integer, got {value!r}")
+        return n
+
+    return parse
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2
+        raise UsageError(message)
+
+
+def _task_robot(p: argparse.ArgumentParser, default_task: str | None = "pick-cube") -> None:
+    p.add_argument("--task", type=_choice("task", list(TASKS)), default=default_task,
+                   help=f"one of {', '.join(TASKS)}")
+    p.add_argument("--robot", type=_choice("robot", list(ROBOTS)), default="franka",
+                   help=f"one of {', '.join(ROBOTS)}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="kgm3po", description="Knowledge-guided multi-task robot manipulation.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sub.add_parser("envs", help="list the env ids, one per line")
+
+    for name in ("expert", "random"):
+        what = "scripted expert" if name == "expert" else "uniform-random policy"
+        p = sub.add_parser(name, help=f"roll out the {what}")
+        _task_robot(p)
+        p.add_argument("--episodes", type=_positive("--episodes"), default=100)
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--json", action="store_true", help="print one JSON object")
+        p.add_argument("--per-episode", action="store_true", help="include per-episode returns and successes")
+
+    bench = sub.add_parser("bench", help="speed benchmarks")
+    bsub = bench.add_subparsers(dest="what", required=True, parser_class=_Parser)
+    be = bsub.add_parser("env", help="env-steps per second of the batched vector env")
+    _task_robot(be)
+    be.add_argument("--obs", type=_choice("obs mode", ["state", "camera"]), default="camera")
+    be.add_argument("--num-envs", type=_positive("--num-envs"), default=8)
+    be.add_argument("--steps", type=_positive("--steps"), default=200, help="vector steps (each steps every env)")
+    be.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core; 0: inline)")
+    be.add_argument("--render-mode", type=_choice("render mode", RENDER_MODES), default="fast")
+    be.add_argument("--seed", type=int, default=0)
+    be.add_argument("--no-breakdown", action="store_true", help="skip the physics / IK / render breakdown")
+    be.add_argument("--json", action="store_true")
+
+    r = sub.add_parser("render", help="save a wrist | scan image (full mode) or an expert-episode video")
+    _task_robot(r)
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--out", type=Path, help="PNG file: wrist view and one scan view side by side")
+    r.add_argument("--video", type=Path, help="MP4 file: one scripted-expert episode")
+
+    d = sub.add_parser("demo", help="the default job: expert vs random on a task, report and video")
+    _task_robot(d)
+    d.add_argument("--episodes", type=_positive("--episodes"), default=50)
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--out", type=Path, default=None, help="run directory (default runs/demo-<task>-<robot>-<time>)")
+    d.add_argument("--no-video", action="store_true")
+
+    g = sub.add_parser("embed-goals", help="rebuild the shipped goal-embedding table from every task's templates")
+    g.add_argument("--out", type=Path, default=None)
+    return parser
+
+
+def _cmd_envs(args: argparse.Namespace) -> None:
+    from kgm3po.envs.registry import env_ids
+
+    print("\n".join(env_ids()))
+
+
+def _cmd_rollout(args: argparse.Namespace) -> None:
+    from kgm3po.eval.rollouts import run_episodes
+
+    s = run_episodes(args.task, args.robot, args.command, args.episodes, seed=args.seed, progress=not args.json)
+    d = s.to_dict(with_episodes=args.per_episode)
+    if args.json:
+        print(json.dumps(d))
+    else:
+        print(f"{s.env_id} {s.policy}: success {s.success_rate:.2f}, mean return {s.mean_return:.2f} "
+              f"over {s.episodes} episodes")
+
+
+def _cmd_bench(args: argparse.Namespace) -> None:
+    from kgm3po.eval.speed import bench_env
+
+    if args.workers is not None and not 0 <= args.workers <= args.num_envs:
+        raise UsageError(f"--workers must be in 0..{args.num_envs}, got {args.workers}")
+    res = bench_env(args.task, args.robot, args.obs, args.num_envs, args.steps, num_workers=args.workers,
+                    render_quality=args.render_mode, seed=args.seed, breakdown=not args.no_breakdown)
+    print(json.dumps(res) if args.json else "\n".join(f"{k}: {v}" for k, v in res.items()))
+
+
+def _cmd_render(args: argparse.Namespace) -> None:
+    import imageio.v2 as imageio
+
+    from kgm3po.envs.registry import make_env
+    from kgm3po.eval.demo import record_episode
+
+    if args.out is None and args.video is None:
+        raise UsageError("render needs --out FILE.png and/or --video FILE.mp4")
+    env = make_env(args.task, args.robot, obs_mode="camera")
+    if args.out is not None:
+        env.reset(seed=args.seed)
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        imageio.imwrite(args.out, env.render())
+        print(f"wrote {args.out} (goal: {env.task.goal!r})")
+    if args.video is not None:
+        args.video.parent.mkdir(parents=True, exist_ok=True)
+        clip = record_episode(env, "expert", args.seed, args.video)
+        print(f"wrote {args.video} ({clip['frames']} frames, success={clip['success']})")
+    env.close()
+
+
+def _cmd_demo(args: argparse.Namespace) -> None:
+    from kgm3po.eval.demo import run_demo
+
+    out = run_demo(args.task, args.robot, args.episodes, seed=args.seed, out=args.out, video=not args.no_video)
+    print(f"wrote {out}/report.md")
+    print((out / "report.md").read_text())
+
+
+def _cmd_embed_goals(args: argparse.Namespace) -> None:
+    from kgm3po.envs.language import encode_with_model, shipped_table_path, write_table
+
+    strings = sorted({s for t in TASKS.values() for s in t.goal_strings()})
+    path = args.out or shipped_table_path()
+    write_table(path, dict(zip(strings, encode_with_model(strings), strict=True)))
+    print(f"wrote {len(strings)} goal embeddings to {path}")
+
+
+COMMANDS = {"envs": _cmd_envs, "expert": _cmd_rollout, "random": _cmd_rollout, "bench": _cmd_bench,
+            "render": _cmd_render, "demo": _cmd_demo, "embed-goals": _cmd_embed_goals}
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        COMMANDS[args.command](args)
+    except UsageError as exc:
+        print(f"kgm3po: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except ValueError as exc:  # bad values found deeper down (env kwargs, sizes)
+        print(f"kgm3po: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

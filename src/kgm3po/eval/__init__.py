@@ -1,0 +1,1 @@
+"""Evaluation: rollouts, speed measurements, reports (DESIGN §9)."""

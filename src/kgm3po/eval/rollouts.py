@@ -1,0 +1,86 @@
+"""Episode rollouts of scripted and random policies (used by the CLI, calibration and tests)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+from kgm3po.envs.manip_env import ManipulationEnv
+from kgm3po.envs.registry import env_id, make_env
+
+POLICIES = ("expert", "random")
+
+
+@dataclass
+class RolloutSummary:
+    """What ``kgm3po expert`` / ``kgm3po random`` print as JSON."""
+
+    env_id: str
+    policy: str
+    episodes: int
+    seed: int
+    success_rate: float
+    mean_return: float
+    std_return: float
+    mean_length: float
+    returns: list[float]
+    successes: list[bool]
+
+    def to_dict(self, with_episodes: bool = False) -> dict:
+        d = asdict(self)
+        if not with_episodes:
+            d.pop("returns")
+            d.pop("successes")
+        return d
+
+
+def policy_fn(env: ManipulationEnv, policy: str, seed: int) -> tuple[Callable[[], np.ndarray], Callable[[], None]]:
+    """(act, on_reset) callables of a named policy."""
+    if policy == "expert":
+        expert = env.task.expert()
+        return (lambda: expert.act(env.sim, env.task)), expert.reset
+    if policy == "random":
+        rng = np.random.default_rng(seed)
+        return (lambda: rng.uniform(-1.0, 1.0, 7)), (lambda: None)
+    raise ValueError(f"unknown policy {policy!r}; valid policies: {', '.join(POLICIES)}")
+
+
+def run_episodes(task: str, robot: str, policy: str, episodes: int, seed: int = 0, progress: bool = False,
+                 env: ManipulationEnv | None = None, on_step: Callable[[ManipulationEnv], None] | None = None,
+                 **env_kwargs) -> RolloutSummary:
+    """Roll out ``episodes`` episodes (episode k is reset with seed ``seed + k``)."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    own = env is None
+    env = env or make_env(task, robot, obs_mode=env_kwargs.pop("obs_mode", "state"), **env_kwargs)
+    act, on_reset = policy_fn(env, policy, seed)
+    returns, successes, lengths = [], [], []
+    bar = tqdm(range(episodes), desc=f"{policy} {env_id(task, robot)}", disable=not progress, unit="ep")
+    for k in bar:
+        env.reset(seed=seed + k)
+        on_reset()
+        if on_step:
+            on_step(env)
+        total, steps, info = 0.0, 0, {"success": False}
+        while True:
+            _, r, term, trunc, info = env.step(act())
+            total += r
+            steps += 1
+            if on_step:
+                on_step(env)
+            if term or trunc:
+                break
+        returns.append(total)
+        successes.append(bool(info["success"]))
+        lengths.append(steps)
+        bar.set_postfix(success=f"{np.mean(successes):.2f}")
+    if own:
+        env.close()
+    return RolloutSummary(
+        env_id=env_id(task, robot), policy=policy, episodes=episodes, seed=seed,
+        success_rate=float(np.mean(successes)), mean_return=float(np.mean(returns)),
+        std_return=float(np.std(returns)), mean_length=float(np.mean(lengths)), returns=returns, successes=successes,
+    )

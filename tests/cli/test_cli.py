@@ -1,0 +1,74 @@
+"""Smoke tests of the real command line with tiny budgets (JSON keys are a public contract)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+
+def kgm3po(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    proc = subprocess.run([sys.executable, "-m", "kgm3po.cli.main", *args], capture_output=True, text=True,
+                          timeout=600)
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def test_envs_lists_ids():
+    out = kgm3po("envs").stdout.split()
+    assert "kgm3po/PickCube-Franka-v0" in out and "kgm3po/PickCube-UR5e-v0" in out
+
+
+@pytest.mark.parametrize("policy", ["expert", "random"])
+def test_rollout_json(policy):
+    d = json.loads(kgm3po(policy, "--task", "pick-cube", "--robot", "ur5e", "--episodes", "3", "--seed", "4",
+                          "--json").stdout)
+    assert {"success_rate", "mean_return", "episodes"} <= set(d)
+    assert d["episodes"] == 3 and 0.0 <= d["success_rate"] <= 1.0
+
+
+def test_bench_env_json():
+    d = json.loads(kgm3po("bench", "env", "--task", "pick-cube", "--robot", "franka", "--obs", "camera",
+                          "--num-envs", "2", "--steps", "5", "--no-breakdown", "--json").stdout)
+    assert {"steps_per_s", "num_envs", "obs", "render_mode", "cores"} <= set(d)
+    assert d["num_envs"] == 2 and d["obs"] == "camera" and d["render_mode"] == "fast" and d["steps_per_s"] > 0
+
+
+def test_render_png_and_video(tmp_path: Path):
+    png, mp4 = tmp_path / "view.png", tmp_path / "episode.mp4"
+    kgm3po("render", "--task", "pick-cube", "--robot", "franka", "--seed", "1", "--out", str(png),
+           "--video", str(mp4))
+    import imageio.v2 as imageio
+
+    img = imageio.imread(png)
+    assert img.shape == (256, 512, 3)
+    assert mp4.stat().st_size > 1000
+
+
+def test_demo_writes_a_run_directory(tmp_path: Path):
+    out = tmp_path / "demo"
+    kgm3po("demo", "--episodes", "2", "--out", str(out))
+    assert {p.name for p in out.iterdir()} == {"report.md", "summary.json", "expert.mp4"}
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["expert"]["episodes"] == 2
+    assert not list(tmp_path.glob(".demo.*"))  # no temp dir left behind
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["expert", "--task", "fold-laundry"], "valid tasks: pick-cube"),
+        (["random", "--robot", "kuka"], "valid robots: franka, ur5e"),
+        (["bench", "env", "--obs", "lidar"], "valid obs modes: state, camera"),
+        (["expert", "--episodes", "-3"], "positive integer"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_code_2(args, needle):
+    proc = kgm3po(*args, check=False)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], proc.stderr

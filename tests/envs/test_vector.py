@@ -1,0 +1,53 @@
+"""The batched vector env: worker processes, autoreset, determinism independent of the worker count."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kgm3po.envs.vector import make_vector_env
+
+
+def _run(num_workers: int, steps: int = 30, obs_mode: str = "camera"):
+    venv = make_vector_env("pick-cube", "franka", num_envs=4, num_workers=num_workers, obs_mode=obs_mode)
+    rng = np.random.default_rng(0)
+    obs, _ = venv.reset(seed=11)
+    trace = [obs]
+    rewards, dones, finals = [], [], 0
+    for _ in range(steps):
+        obs, r, term, trunc, info = venv.step(rng.uniform(-1, 1, (4, 7)))
+        trace.append(obs)
+        rewards.append(r)
+        dones.append(term | trunc)
+        if "_final_obs" in info:
+            finals += int(info["_final_obs"].sum())
+    venv.close()
+    return trace, np.array(rewards), np.array(dones), finals
+
+
+def test_workers_match_inline_bit_for_bit():
+    inline = _run(0)
+    multi = _run(2)
+    np.testing.assert_array_equal(inline[1], multi[1])
+    for a, b in zip(inline[0], multi[0], strict=True):
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_autoreset_same_step():
+    trace, _rewards, dones, finals = _run(2, steps=30, obs_mode="state")
+    assert trace[0]["state"].shape[0] == 4
+    assert dones.sum() >= 4  # horizon 24 < 30 steps: every env finished at least once
+    assert finals == dones.sum()
+
+
+def test_bad_actions_are_rejected():
+    venv = make_vector_env("pick-cube", "franka", num_envs=2, num_workers=1, obs_mode="state")
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        venv.step(np.full((2, 7), np.nan))
+    with pytest.raises(ValueError, match="shape"):
+        venv.step(np.zeros((3, 7)))
+    _obs, r, *_ = venv.step(np.zeros((2, 7)))
+    assert r.shape == (2,)
+    venv.close()

@@ -1,0 +1,36 @@
+"""Reward terms are named records whose weights can be changed at run time."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kgm3po.tasks.rewards import RewardContext, RewardManager, default_terms
+
+
+def _ctx(**cur):
+    base = {"success": 0.0, "potential": -0.3, "grasped": 0.0, "lifted": 0.0, "collision": 0.0}
+    return RewardContext(prev=base, cur={**base, **cur}, action=np.ones(7) * 0.5, q_prev=np.zeros(7),
+                         q_cur=np.full(7, 0.1))
+
+
+def test_terms_follow_the_general_formula():
+    mgr = RewardManager(default_terms({"grasped": 2.0, "lifted": 1.0}))
+    total, parts = mgr.compute(_ctx(success=1.0, potential=-0.1, grasped=1.0, collision=1.0))
+    w = {n: t.weight for n, t in mgr.terms.items()}
+    assert parts["success"] == w["success"]
+    assert parts["potential"] == pytest.approx(w["potential"] * 0.2)
+    assert parts["events"] == pytest.approx(2.0)
+    assert parts["action"] == pytest.approx(w["action"] * 7 * 0.25)
+    assert parts["joint_motion"] == pytest.approx(w["joint_motion"] * 7 * 0.01)
+    assert parts["collision"] == w["collision"] < 0
+    assert total == pytest.approx(sum(parts.values()))
+
+
+def test_weights_are_configurable():
+    mgr = RewardManager(default_terms({}))
+    mgr.set_weight("success", 100.0)
+    _, parts = mgr.compute(_ctx(success=1.0))
+    assert parts["success"] == 100.0
+    with pytest.raises(ValueError, match="unknown reward term"):
+        mgr.set_weight("style", 1.0)
