@@ -30,8 +30,26 @@ CONFIGS = [
 
 
 def run(robot: str, obs: str, num_envs: int, workers: int, steps: int) -> dict:
-    cmd = [sys.executable, "-m", "kgm3po.cli.main", "bench", "env", "--task", "pick-cube", "--robot", robot,
-           "--obs", obs, "--num-envs", str(num_envs), "--workers", str(workers), "--steps", str(steps), "--json"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "kgm3po.cli.main",
+        "bench",
+        "env",
+        "--task",
+        "pick-cube",
+        "--robot",
+        robot,
+        "--obs",
+        obs,
+        "--num-envs",
+        str(num_envs),
+        "--workers",
+        str(workers),
+        "--steps",
+        str(steps),
+        "--json",
+    ]
     return json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
 
 
@@ -46,12 +64,24 @@ def main() -> None:
         steps = args.steps if n > 1 else args.steps * 4
         rows.append(run(robot, obs, n, w, steps))
         r = rows[-1]
-        print(f"{robot:7s} {obs:7s} envs={n:3d} workers={r['num_workers']} {r['steps_per_s']:8.1f} env-steps/s "
-              f"{r.get('breakdown_ms_per_step', '')}", flush=True)
+        print(
+            f"{robot:7s} {obs:7s} envs={n:3d} workers={r['num_workers']} {r['steps_per_s']:8.1f} env-steps/s "
+            f"{r.get('breakdown_ms_per_step', '')}",
+            flush=True,
+        )
     out = Path(__file__).parent / "results" / f"env_{time.strftime('%Y%m%d-%H%M%S')}.json"
     out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps({"machine": platform.platform(), "processor": platform.processor(),
-                               "date": time.strftime("%Y-%m-%d"), "results": rows}, indent=2))
+    out.write_text(
+        json.dumps(
+            {
+                "machine": platform.platform(),
+                "processor": platform.processor(),
+                "date": time.strftime("%Y-%m-%d"),
+                "results": rows,
+            },
+            indent=2,
+        )
+    )
     print(f"wrote {out}")
 
 

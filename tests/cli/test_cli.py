@@ -11,8 +11,7 @@ import pytest
 
 
 def kgm3po(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    proc = subprocess.run([sys.executable, "-m", "kgm3po.cli.main", *args], capture_output=True, text=True,
-                          timeout=600)
+    proc = subprocess.run([sys.executable, "-m", "kgm3po.cli.main", *args], capture_output=True, text=True, timeout=600)
     if check:
         assert proc.returncode == 0, proc.stderr
     return proc
@@ -25,23 +24,39 @@ def test_envs_lists_ids():
 
 @pytest.mark.parametrize("policy", ["expert", "random"])
 def test_rollout_json(policy):
-    d = json.loads(kgm3po(policy, "--task", "pick-cube", "--robot", "ur5e", "--episodes", "3", "--seed", "4",
-                          "--json").stdout)
+    d = json.loads(
+        kgm3po(policy, "--task", "pick-cube", "--robot", "ur5e", "--episodes", "3", "--seed", "4", "--json").stdout
+    )
     assert {"success_rate", "mean_return", "episodes"} <= set(d)
     assert d["episodes"] == 3 and 0.0 <= d["success_rate"] <= 1.0
 
 
 def test_bench_env_json():
-    d = json.loads(kgm3po("bench", "env", "--task", "pick-cube", "--robot", "franka", "--obs", "camera",
-                          "--num-envs", "2", "--steps", "5", "--no-breakdown", "--json").stdout)
+    d = json.loads(
+        kgm3po(
+            "bench",
+            "env",
+            "--task",
+            "pick-cube",
+            "--robot",
+            "franka",
+            "--obs",
+            "camera",
+            "--num-envs",
+            "2",
+            "--steps",
+            "5",
+            "--no-breakdown",
+            "--json",
+        ).stdout
+    )
     assert {"steps_per_s", "num_envs", "obs", "render_mode", "cores"} <= set(d)
     assert d["num_envs"] == 2 and d["obs"] == "camera" and d["render_mode"] == "fast" and d["steps_per_s"] > 0
 
 
 def test_render_png_and_video(tmp_path: Path):
     png, mp4 = tmp_path / "view.png", tmp_path / "episode.mp4"
-    kgm3po("render", "--task", "pick-cube", "--robot", "franka", "--seed", "1", "--out", str(png),
-           "--video", str(mp4))
+    kgm3po("render", "--task", "pick-cube", "--robot", "franka", "--seed", "1", "--out", str(png), "--video", str(mp4))
     import imageio.v2 as imageio
 
     img = imageio.imread(png)

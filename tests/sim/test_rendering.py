@@ -37,8 +37,9 @@ def test_depth_backprojects_onto_cube_surfaces(camera_env, camera, mode):
         seen += 1
         pts = backproject(frame.depth, K, pose, np.stack([u, v], axis=1))
         geom = sim.model.geom(name).id
-        dist = box_surface_distance(pts, sim.data.geom_xpos[geom], sim.data.geom_xmat[geom].reshape(3, 3),
-                                    sim.model.geom_size[geom])
+        dist = box_surface_distance(
+            pts, sim.data.geom_xpos[geom], sim.data.geom_xmat[geom].reshape(3, 3), sim.model.geom_size[geom]
+        )
         assert np.max(dist) < 0.005, (camera, mode, name, np.max(dist))
     assert seen >= 1, f"no cube visible from {camera}"
 

@@ -10,8 +10,9 @@ from kgm3po.tasks.rewards import RewardContext, RewardManager, default_terms
 
 def _ctx(**cur):
     base = {"success": 0.0, "potential": -0.3, "grasped": 0.0, "lifted": 0.0, "collision": 0.0}
-    return RewardContext(prev=base, cur={**base, **cur}, action=np.ones(7) * 0.5, q_prev=np.zeros(7),
-                         q_cur=np.full(7, 0.1))
+    return RewardContext(
+        prev=base, cur={**base, **cur}, action=np.ones(7) * 0.5, q_prev=np.zeros(7), q_cur=np.full(7, 0.1)
+    )
 
 
 def test_terms_follow_the_general_formula():

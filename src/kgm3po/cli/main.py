@@ -51,10 +51,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _task_robot(p: argparse.ArgumentParser, default_task: str | None = "pick-cube") -> None:
-    p.add_argument("--task", type=_choice("task", list(TASKS)), default=default_task,
-                   help=f"one of {', '.join(TASKS)}")
-    p.add_argument("--robot", type=_choice("robot", list(ROBOTS)), default="franka",
-                   help=f"one of {', '.join(ROBOTS)}")
+    p.add_argument("--task", type=_choice("task", list(TASKS)), default=default_task, help=f"one of {', '.join(TASKS)}")
+    p.add_argument("--robot", type=_choice("robot", list(ROBOTS)), default="franka", help=f"one of {', '.join(ROBOTS)}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -117,8 +115,10 @@ def _cmd_rollout(args: argparse.Namespace) -> None:
     if args.json:
         print(json.dumps(d))
     else:
-        print(f"{s.env_id} {s.policy}: success {s.success_rate:.2f}, mean return {s.mean_return:.2f} "
-              f"over {s.episodes} episodes")
+        print(
+            f"{s.env_id} {s.policy}: success {s.success_rate:.2f}, mean return {s.mean_return:.2f} "
+            f"over {s.episodes} episodes"
+        )
 
 
 def _cmd_bench(args: argparse.Namespace) -> None:
@@ -126,8 +126,17 @@ def _cmd_bench(args: argparse.Namespace) -> None:
 
     if args.workers is not None and not 0 <= args.workers <= args.num_envs:
         raise UsageError(f"--workers must be in 0..{args.num_envs}, got {args.workers}")
-    res = bench_env(args.task, args.robot, args.obs, args.num_envs, args.steps, num_workers=args.workers,
-                    render_quality=args.render_mode, seed=args.seed, breakdown=not args.no_breakdown)
+    res = bench_env(
+        args.task,
+        args.robot,
+        args.obs,
+        args.num_envs,
+        args.steps,
+        num_workers=args.workers,
+        render_quality=args.render_mode,
+        seed=args.seed,
+        breakdown=not args.no_breakdown,
+    )
     print(json.dumps(res) if args.json else "\n".join(f"{k}: {v}" for k, v in res.items()))
 
 
@@ -169,8 +178,15 @@ def _cmd_embed_goals(args: argparse.Namespace) -> None:
     print(f"wrote {len(strings)} goal embeddings to {path}")
 
 
-COMMANDS = {"envs": _cmd_envs, "expert": _cmd_rollout, "random": _cmd_rollout, "bench": _cmd_bench,
-            "render": _cmd_render, "demo": _cmd_demo, "embed-goals": _cmd_embed_goals}
+COMMANDS = {
+    "envs": _cmd_envs,
+    "expert": _cmd_rollout,
+    "random": _cmd_rollout,
+    "bench": _cmd_bench,
+    "render": _cmd_render,
+    "demo": _cmd_demo,
+    "embed-goals": _cmd_embed_goals,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

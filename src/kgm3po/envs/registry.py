@@ -29,8 +29,9 @@ def register_all() -> None:
         for robot in ROBOTS:
             eid = env_id(task, robot)
             if eid not in gym.registry:
-                gym.register(id=eid, entry_point=ENTRY_POINT, kwargs={"task": task, "robot": robot},
-                             disable_env_checker=True)
+                gym.register(
+                    id=eid, entry_point=ENTRY_POINT, kwargs={"task": task, "robot": robot}, disable_env_checker=True
+                )
 
 
 def make_env(task: str = "pick-cube", robot: str = "franka", **kwargs: Any) -> gym.Env:

@@ -112,8 +112,13 @@ class BatchedVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}  # noqa: RUF012 - Gymnasium's convention
 
-    def __init__(self, env_fns: Sequence[EnvFn], num_workers: int | None = None, context: str = "forkserver",
-                 render_threads: int = 1) -> None:
+    def __init__(
+        self,
+        env_fns: Sequence[EnvFn],
+        num_workers: int | None = None,
+        context: str = "forkserver",
+        render_threads: int = 1,
+    ) -> None:
         self.num_envs = len(env_fns)
         if self.num_envs < 1:
             raise ValueError("BatchedVectorEnv needs at least one env")
@@ -144,8 +149,14 @@ class BatchedVectorEnv(VectorEnv):
             parent, child = ctx.Pipe()
             proc = ctx.Process(
                 target=_worker,
-                args=(child, CloudpickleWrapper(list(env_fns[sl])), sl.start, self.single_observation_space,
-                      self._shm, render_threads),
+                args=(
+                    child,
+                    CloudpickleWrapper(list(env_fns[sl])),
+                    sl.start,
+                    self.single_observation_space,
+                    self._shm,
+                    render_threads,
+                ),
                 daemon=True,
             )
             proc.start()
@@ -230,8 +241,9 @@ class BatchedVectorEnv(VectorEnv):
                 proc.terminate()
 
 
-def make_vector_env(task: str = "pick-cube", robot: str = "franka", num_envs: int = 4, num_workers: int | None = None,
-                    **env_kwargs: Any) -> BatchedVectorEnv:
+def make_vector_env(
+    task: str = "pick-cube", robot: str = "franka", num_envs: int = 4, num_workers: int | None = None, **env_kwargs: Any
+) -> BatchedVectorEnv:
     """A batched vector env of one task x robot."""
     from functools import partial
 

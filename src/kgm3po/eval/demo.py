@@ -19,8 +19,9 @@ from kgm3po.eval.rollouts import run_episodes
 def record_episode(env: ManipulationEnv, policy: str, seed: int, path: Path) -> dict:
     """One episode rendered in full quality (wrist | scan view) to an MP4 at the control rate."""
     frames: list[np.ndarray] = []
-    summary = run_episodes(env.task.task_id, env.robot_name, policy, 1, seed=seed, env=env,
-                           on_step=lambda e: frames.append(e.render()))
+    summary = run_episodes(
+        env.task.task_id, env.robot_name, policy, 1, seed=seed, env=env, on_step=lambda e: frames.append(e.render())
+    )
     imageio.mimwrite(path, frames, fps=env.metadata["render_fps"], macro_block_size=1)
     return {"frames": len(frames), "success": summary.successes[0], "return": summary.returns[0]}
 
@@ -40,8 +41,14 @@ def write_run_dir(out: Path, files: dict[str, Path | str]) -> Path:
     return out
 
 
-def run_demo(task: str = "pick-cube", robot: str = "franka", episodes: int = 50, seed: int = 0,
-             out: Path | None = None, video: bool = True) -> Path:
+def run_demo(
+    task: str = "pick-cube",
+    robot: str = "franka",
+    episodes: int = 50,
+    seed: int = 0,
+    out: Path | None = None,
+    video: bool = True,
+) -> Path:
     """Evaluate the expert and a random policy, record one expert episode, write report + summary."""
     out = out or Path("runs") / f"demo-{task}-{robot}-{time.strftime('%Y%m%d-%H%M%S')}"
     t0 = time.perf_counter()
@@ -55,8 +62,12 @@ def run_demo(task: str = "pick-cube", robot: str = "franka", episodes: int = 50,
         clip = record_episode(env, "expert", seed, tmp_video)
         env.close()
         files["expert.mp4"] = tmp_video
-    summary = {"expert": expert.to_dict(), "random": random.to_dict(), "video": clip,
-               "wall_s": round(time.perf_counter() - t0, 2)}
+    summary = {
+        "expert": expert.to_dict(),
+        "random": random.to_dict(),
+        "video": clip,
+        "wall_s": round(time.perf_counter() - t0, 2),
+    }
     files["summary.json"] = json.dumps(summary, indent=2)
     files["report.md"] = _report(expert.env_id, summary, episodes)
     return write_run_dir(out, files)
@@ -73,10 +84,15 @@ def _report(eid: str, s: dict, episodes: int) -> str:
         "|---|---|---|---|---|",
     ]
     for name, d in (("expert", e), ("random", r)):
-        lines.append(f"| {name} | {d['success_rate']:.2f} | {d['mean_return']:.2f} | {d['std_return']:.2f} | "
-                     f"{d['mean_length']:.1f} |")
+        lines.append(
+            f"| {name} | {d['success_rate']:.2f} | {d['mean_return']:.2f} | {d['std_return']:.2f} | "
+            f"{d['mean_length']:.1f} |"
+        )
     if s["video"]:
         v = s["video"]
-        lines += ["", f"`expert.mp4`: one expert episode (seed {e['seed']}), {v['frames']} frames, "
-                  f"success={v['success']}, wrist view | scan view, full render mode."]
+        lines += [
+            "",
+            f"`expert.mp4`: one expert episode (seed {e['seed']}), {v['frames']} frames, "
+            f"success={v['success']}, wrist view | scan view, full render mode.",
+        ]
     return "\n".join(lines) + "\n"

@@ -48,9 +48,17 @@ def policy_fn(env: ManipulationEnv, policy: str, seed: int) -> tuple[Callable[[]
     raise ValueError(f"unknown policy {policy!r}; valid policies: {', '.join(POLICIES)}")
 
 
-def run_episodes(task: str, robot: str, policy: str, episodes: int, seed: int = 0, progress: bool = False,
-                 env: ManipulationEnv | None = None, on_step: Callable[[ManipulationEnv], None] | None = None,
-                 **env_kwargs) -> RolloutSummary:
+def run_episodes(
+    task: str,
+    robot: str,
+    policy: str,
+    episodes: int,
+    seed: int = 0,
+    progress: bool = False,
+    env: ManipulationEnv | None = None,
+    on_step: Callable[[ManipulationEnv], None] | None = None,
+    **env_kwargs,
+) -> RolloutSummary:
     """Roll out ``episodes`` episodes (episode k is reset with seed ``seed + k``)."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -80,7 +88,14 @@ def run_episodes(task: str, robot: str, policy: str, episodes: int, seed: int = 
     if own:
         env.close()
     return RolloutSummary(
-        env_id=env_id(task, robot), policy=policy, episodes=episodes, seed=seed,
-        success_rate=float(np.mean(successes)), mean_return=float(np.mean(returns)),
-        std_return=float(np.std(returns)), mean_length=float(np.mean(lengths)), returns=returns, successes=successes,
+        env_id=env_id(task, robot),
+        policy=policy,
+        episodes=episodes,
+        seed=seed,
+        success_rate=float(np.mean(successes)),
+        mean_return=float(np.mean(returns)),
+        std_return=float(np.std(returns)),
+        mean_length=float(np.mean(lengths)),
+        returns=returns,
+        successes=successes,
     )

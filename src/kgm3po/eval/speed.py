@@ -48,13 +48,24 @@ def step_breakdown(task: str, robot: str, steps: int = 200, render_quality: str 
     return {k: round(v, 4) for k, v in out.items()}
 
 
-def bench_env(task: str, robot: str, obs: str, num_envs: int, steps: int, num_workers: int | None = None,
-              render_quality: str = "fast", seed: int = 0, warmup: int = 10, breakdown: bool = True) -> dict:
+def bench_env(
+    task: str,
+    robot: str,
+    obs: str,
+    num_envs: int,
+    steps: int,
+    num_workers: int | None = None,
+    render_quality: str = "fast",
+    seed: int = 0,
+    warmup: int = 10,
+    breakdown: bool = True,
+) -> dict:
     """Env-steps per second of a batched vector env under uniform-random actions."""
     if num_envs < 1 or steps < 1:
         raise ValueError(f"num_envs and steps must be >= 1, got {num_envs} and {steps}")
-    venv = make_vector_env(task, robot, num_envs=num_envs, num_workers=num_workers, obs_mode=obs,
-                           render_quality=render_quality)
+    venv = make_vector_env(
+        task, robot, num_envs=num_envs, num_workers=num_workers, obs_mode=obs, render_quality=render_quality
+    )
     rng = np.random.default_rng(seed)
     venv.reset(seed=seed)
     for _ in range(warmup):
@@ -66,10 +77,18 @@ def bench_env(task: str, robot: str, obs: str, num_envs: int, steps: int, num_wo
     workers = len(venv._procs)
     venv.close()
     result = {
-        "task": task, "robot": robot, "obs": obs, "render_mode": render_quality if obs == "camera" else "none",
-        "num_envs": num_envs, "num_workers": workers, "steps": steps, "env_steps": steps * num_envs,
-        "wall_s": round(wall, 3), "steps_per_s": round(steps * num_envs / wall, 1),
-        "cores": os.cpu_count(), "mujoco": mujoco.__version__,
+        "task": task,
+        "robot": robot,
+        "obs": obs,
+        "render_mode": render_quality if obs == "camera" else "none",
+        "num_envs": num_envs,
+        "num_workers": workers,
+        "steps": steps,
+        "env_steps": steps * num_envs,
+        "wall_s": round(wall, 3),
+        "steps_per_s": round(steps * num_envs / wall, 1),
+        "cores": os.cpu_count(),
+        "mujoco": mujoco.__version__,
         "gl": select_gl_backend() if obs == "camera" else "none",
     }
     if breakdown and obs == "camera":

@@ -78,8 +78,9 @@ class MujocoBackend:
         """1 fully open ... 0 fully closed."""
         robot = self.scene.robot
         q = float(np.mean(self.data.qpos[self.grip_qadr]))
-        return float(np.clip((q - robot.gripper_closed_qpos) / (robot.gripper_open_qpos - robot.gripper_closed_qpos),
-                             0.0, 1.0))
+        return float(
+            np.clip((q - robot.gripper_closed_qpos) / (robot.gripper_open_qpos - robot.gripper_closed_qpos), 0.0, 1.0)
+        )
 
     def _contact_pairs(self) -> np.ndarray:
         n = self.data.ncon
@@ -112,8 +113,16 @@ class MujocoBackend:
             self._renderers[key] = Renderer(self.model, width, height, mode, self.scene.geom_instance)
         return self._renderers[key]
 
-    def render(self, camera: int | str, width: int | None = None, height: int | None = None, mode: str = "fast",
-               rgb: bool = True, depth: bool = False, segmentation: bool = False) -> Frame:
+    def render(
+        self,
+        camera: int | str,
+        width: int | None = None,
+        height: int | None = None,
+        mode: str = "fast",
+        rgb: bool = True,
+        depth: bool = False,
+        segmentation: bool = False,
+    ) -> Frame:
         cam_cfg = self.scene.config.camera
         cam = self.model.camera(camera).id if isinstance(camera, str) else camera
         r = self.renderer(width or cam_cfg.width, height or cam_cfg.height, mode)

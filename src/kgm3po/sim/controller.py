@@ -106,8 +106,9 @@ class DiffIKController:
         data.ctrl[self.grip_act] = self.grip_open + grip * (self.grip_closed - self.grip_open)
         return data.ctrl
 
-    def solve(self, qpos: np.ndarray, pos: np.ndarray, quat: np.ndarray, iterations: int,
-              q_start: np.ndarray | None = None) -> np.ndarray:
+    def solve(
+        self, qpos: np.ndarray, pos: np.ndarray, quat: np.ndarray, iterations: int, q_start: np.ndarray | None = None
+    ) -> np.ndarray:
         """Arm joint positions that bring the TCP towards (pos, quat), starting from ``q_start`` (default: the
         arm joints of ``qpos``); the other joints (gripper, objects) are taken from ``qpos``."""
         cfg = self.config

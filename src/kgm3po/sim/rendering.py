@@ -13,6 +13,7 @@ with shadows — for videos and figures. Neither multisamples (MSAA would blend 
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import mujoco
@@ -66,8 +67,14 @@ def backproject(depth: np.ndarray, K: np.ndarray, pose: np.ndarray, pixels: np.n
 class Renderer:
     """Offscreen renderer for one model at one resolution and render mode."""
 
-    def __init__(self, model: mujoco.MjModel, width: int, height: int, mode: str = "fast",
-                 geom_instance: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        width: int,
+        height: int,
+        mode: str = "fast",
+        geom_instance: np.ndarray | None = None,
+    ) -> None:
         if mode not in RENDER_MODES:
             raise ValueError(f"unknown render mode {mode!r}; valid modes: {', '.join(RENDER_MODES)}")
         self.model, self.width, self.height, self.mode = model, width, height, mode
@@ -108,8 +115,9 @@ class Renderer:
         self._near = np.float64(np.float32(model.vis.map.znear * extent))
         self._far = np.float64(np.float32(model.vis.map.zfar * extent))
 
-    def render(self, data: mujoco.MjData, camera: int, rgb: bool = True, depth: bool = False,
-               segmentation: bool = False) -> Frame:
+    def render(
+        self, data: mujoco.MjData, camera: int, rgb: bool = True, depth: bool = False, segmentation: bool = False
+    ) -> Frame:
         """Render one camera; RGB and depth share one pass, segmentation takes a second."""
         self._gl.make_current()
         self._cam.fixedcamid = camera
@@ -162,7 +170,5 @@ class Renderer:
             self._gl.free()
 
     def __del__(self) -> None:
-        try:
+        with contextlib.suppress(Exception):  # interpreter shutdown: GL may already be gone
             self.close()
-        except Exception:  # interpreter shutdown: GL may already be gone
-            pass

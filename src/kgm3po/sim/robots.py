@@ -82,8 +82,16 @@ def _add_fast_proxies(spec: mujoco.MjSpec) -> None:
         geom.group = HIDDEN_COLLISION_GROUP
         shape = mujoco.mjtGeom.mjGEOM_CYLINDER if "base" in geom.meshname else mujoco.mjtGeom.mjGEOM_BOX
         geom.parent.add_geom(
-            type=shape, meshname=geom.meshname, pos=geom.pos, quat=geom.quat, contype=0, conaffinity=0,
-            group=PROXY_GROUP, rgba=[0.16, 0.16, 0.17, 1.0], mass=0.0, density=0.0,
+            type=shape,
+            meshname=geom.meshname,
+            pos=geom.pos,
+            quat=geom.quat,
+            contype=0,
+            conaffinity=0,
+            group=PROXY_GROUP,
+            rgba=[0.16, 0.16, 0.17, 1.0],
+            mass=0.0,
+            density=0.0,
         )
 
 
@@ -141,9 +149,18 @@ def franka_spec() -> tuple[mujoco.MjSpec, RobotInfo]:
             if geom.group == COLLISION_GROUP:
                 geom.group = HIDDEN_COLLISION_GROUP
             elif geom.type == mujoco.mjtGeom.mjGEOM_MESH:
-                spec.body(finger).add_geom(type=geom.type, meshname=geom.meshname, pos=geom.pos, quat=geom.quat,
-                                           contype=0, conaffinity=0, group=PROXY_GROUP, rgba=[0.5, 0.6, 0.7, 1.0],
-                                           mass=0.0, density=0.0)
+                spec.body(finger).add_geom(
+                    type=geom.type,
+                    meshname=geom.meshname,
+                    pos=geom.pos,
+                    quat=geom.quat,
+                    contype=0,
+                    conaffinity=0,
+                    group=PROXY_GROUP,
+                    rgba=[0.5, 0.6, 0.7, 1.0],
+                    mass=0.0,
+                    density=0.0,
+                )
     link7 = spec.body("panda0_link7")
     # Between the finger pads, 1.5 cm short of the fingertips; rotated like the hand so y is the slide axis.
     link7.add_site(name="tcp", pos=[0, 0, 0.2454], quat=[0.92388, 0, 0, -0.382683], size=[0.005] * 3, group=5)

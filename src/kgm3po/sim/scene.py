@@ -120,21 +120,45 @@ class SceneBuilder:
     # ---------------------------------------------------------------- fixed parts
     def _add_environment(self) -> None:
         world = self.spec.worldbody
-        world.add_light(name="key", pos=[0.5, -0.6, 1.6], dir=[-0.1, 0.4, -1.0], diffuse=[0.45] * 3,
-                        specular=[0.1] * 3, castshadow=True)
-        world.add_light(name="fill", pos=[0.3, 0.6, 1.4], dir=[0.1, -0.4, -1.0], diffuse=[0.25] * 3,
-                        specular=[0.05] * 3, castshadow=False)
+        world.add_light(
+            name="key",
+            pos=[0.5, -0.6, 1.6],
+            dir=[-0.1, 0.4, -1.0],
+            diffuse=[0.45] * 3,
+            specular=[0.1] * 3,
+            castshadow=True,
+        )
+        world.add_light(
+            name="fill",
+            pos=[0.3, 0.6, 1.4],
+            dir=[0.1, -0.4, -1.0],
+            diffuse=[0.25] * 3,
+            specular=[0.05] * 3,
+            castshadow=False,
+        )
         self.spec.visual.headlight.ambient = [0.3, 0.3, 0.3]
         self.spec.visual.headlight.diffuse = [0.15, 0.15, 0.15]
         self.spec.visual.headlight.specular = [0.05, 0.05, 0.05]
         world.add_geom(
-            name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], pos=[0, 0, -0.76],
-            rgba=[0.35, 0.37, 0.4, 1], group=OBJECT_GROUP, contype=SCENE_CONTYPE, conaffinity=SCENE_CONAFFINITY,
+            name="floor",
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[3, 3, 0.1],
+            pos=[0, 0, -0.76],
+            rgba=[0.35, 0.37, 0.4, 1],
+            group=OBJECT_GROUP,
+            contype=SCENE_CONTYPE,
+            conaffinity=SCENE_CONAFFINITY,
         )
         world.add_geom(
-            name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(TABLE_HALF), pos=list(TABLE_CENTRE),
-            rgba=[0.62, 0.52, 0.42, 1], group=OBJECT_GROUP, friction=[1.0, 0.005, 0.0001],
-            contype=SCENE_CONTYPE, conaffinity=SCENE_CONAFFINITY,
+            name="table",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=list(TABLE_HALF),
+            pos=list(TABLE_CENTRE),
+            rgba=[0.62, 0.52, 0.42, 1],
+            group=OBJECT_GROUP,
+            friction=[1.0, 0.005, 0.0001],
+            contype=SCENE_CONTYPE,
+            conaffinity=SCENE_CONAFFINITY,
         )
 
     def _add_wrist_camera(self) -> None:
@@ -146,15 +170,23 @@ class SceneBuilder:
         quat_in_tcp = look_at(offset, np.array([0.0, 0.0, cam.wrist_look_at]), up=np.array([1.0, 0.0, 0.0]))
         tcp_rot = quat_to_mat(np.array(tcp.quat))
         pos = np.array(tcp.pos) + tcp_rot @ offset
-        body.add_camera(name=WRIST_CAMERA, pos=pos.tolist(), quat=quat_mul(np.array(tcp.quat), quat_in_tcp).tolist(),
-                        fovy=cam.wrist_fovy)
+        body.add_camera(
+            name=WRIST_CAMERA,
+            pos=pos.tolist(),
+            quat=quat_mul(np.array(tcp.quat), quat_in_tcp).tolist(),
+            fovy=cam.wrist_fovy,
+        )
 
     def _add_scan_cameras(self) -> None:
         centre = np.array([0.5, 0.0, 0.0])
         eyes = [(1.05, 0.45, 0.55), (1.05, -0.45, 0.55), (0.35, 0.7, 0.6), (0.35, -0.7, 0.6)]
         for name, eye in zip(SCAN_CAMERAS, eyes, strict=True):
-            self.spec.worldbody.add_camera(name=name, pos=list(eye), quat=look_at(np.array(eye), centre).tolist(),
-                                           fovy=self.config.camera.scan_fovy)
+            self.spec.worldbody.add_camera(
+                name=name,
+                pos=list(eye),
+                quat=look_at(np.array(eye), centre).tolist(),
+                fovy=self.config.camera.scan_fovy,
+            )
 
     # ---------------------------------------------------------------- task objects
     def add_box(
@@ -173,9 +205,16 @@ class SceneBuilder:
         if free:
             body.add_freejoint(name=f"{name}_joint")
         body.add_geom(
-            name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=list(half_size), rgba=list(rgba), group=OBJECT_GROUP,
-            mass=mass if free else 0.0, friction=[friction, 0.005, 0.0001], condim=3,
-            contype=SCENE_CONTYPE, conaffinity=SCENE_CONAFFINITY,
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=list(half_size),
+            rgba=list(rgba),
+            group=OBJECT_GROUP,
+            mass=mass if free else 0.0,
+            friction=[friction, 0.005, 0.0001],
+            condim=3,
+            contype=SCENE_CONTYPE,
+            conaffinity=SCENE_CONAFFINITY,
         )
         self._register(name, obstacle)
         return body
@@ -237,8 +276,14 @@ def _top_body(model: mujoco.MjModel, body: int) -> int:
 def _prefixed(info: RobotInfo) -> RobotInfo:
     """The robot's names as they appear in the assembled model."""
     p = ROBOT_PREFIX
-    names = ("arm_joints", "arm_actuators", "gripper_actuators", "gripper_joints", "left_finger_bodies",
-             "right_finger_bodies")
+    names = (
+        "arm_joints",
+        "arm_actuators",
+        "gripper_actuators",
+        "gripper_joints",
+        "left_finger_bodies",
+        "right_finger_bodies",
+    )
     changes = {k: tuple(p + n for n in getattr(info, k)) for k in names}
     return replace(info, tcp_site=p + info.tcp_site, root_body=p + info.root_body, **changes)
 

@@ -118,8 +118,9 @@ class Task(ABC):
         sim.model.geom_rgba[mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, geom_name)] = rgba
 
 
-def sample_separated(rng: np.random.Generator, n: int, low: np.ndarray, high: np.ndarray, min_dist: float,
-                     tries: int = 1000) -> np.ndarray:
+def sample_separated(
+    rng: np.random.Generator, n: int, low: np.ndarray, high: np.ndarray, min_dist: float, tries: int = 1000
+) -> np.ndarray:
     """``n`` xy points uniform in a box, pairwise at least ``min_dist`` apart (rejection sampling)."""
     points: list[np.ndarray] = []
     for _ in range(tries):

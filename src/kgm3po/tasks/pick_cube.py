@@ -82,8 +82,9 @@ class PickCube(Task):
 
     def reset(self, sim: MujocoBackend, rng: np.random.Generator) -> None:
         cfg = self.config
-        xy = sample_separated(rng, len(self.cube_bodies), np.array(cfg.xy_low), np.array(cfg.xy_high),
-                              cfg.min_separation)
+        xy = sample_separated(
+            rng, len(self.cube_bodies), np.array(cfg.xy_low), np.array(cfg.xy_high), cfg.min_separation
+        )
         yaws = rng.uniform(-np.pi / 4, np.pi / 4, size=len(self.cube_bodies))
         palette = self.palette()
         names = list(palette)
@@ -119,8 +120,9 @@ class PickCube(Task):
 
     def privileged_state(self, sim: MujocoBackend) -> np.ndarray:
         order = [self.target] + [i for i in range(len(self.cube_bodies)) if i != self.target]
-        parts = [np.concatenate([sim.data.xpos[self.cube_bodies[i]], sim.data.xquat[self.cube_bodies[i]]])
-                 for i in order]
+        parts = [
+            np.concatenate([sim.data.xpos[self.cube_bodies[i]], sim.data.xquat[self.cube_bodies[i]]]) for i in order
+        ]
         return np.concatenate(parts)
 
     def expert(self) -> Expert:
