@@ -138,10 +138,12 @@ def franka_spec() -> tuple[mujoco.MjSpec, RobotInfo]:
         joint.armature = 0.1
         act = spec.add_actuator(name=name.replace("robot:", "") + "_act", target=name)
         act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        act.set_to_position(kp=400.0, kv=20.0)
+        # Stiff enough to squeeze a 16 mm handle bar (8 mm error per finger) with tens of newtons; the real
+        # hand's continuous force is 70 N.
+        act.set_to_position(kp=3000.0, kv=60.0)
         act.ctrlrange = [0.0, 0.04]
         act.ctrllimited = 1
-        act.forcerange = [-40.0, 40.0]
+        act.forcerange = [-70.0, 70.0]
         act.forcelimited = 1
     for finger in ("panda0_leftfinger", "panda0_rightfinger"):
         # The pads are two dozen capsules: keep them for contact, draw the 32-face finger mesh in fast mode.
@@ -180,6 +182,8 @@ def franka_spec() -> tuple[mujoco.MjSpec, RobotInfo]:
         null_space=True,
         left_finger_bodies=("panda0_leftfinger",),
         right_finger_bodies=("panda0_rightfinger",),
+        # Frictional grasps (a drawer handle pulled across the closing axis) slip with pyramidal cones.
+        options={"cone": mujoco.mjtCone.mjCONE_ELLIPTIC, "impratio": 10.0},
     )
     return spec, info
 

@@ -189,6 +189,34 @@ class SceneBuilder:
             )
 
     # ---------------------------------------------------------------- task objects
+    def add_body(self, name: str, pos: tuple[float, float, float] = (0.5, 0.0, 0.0), kind: str = "free",
+                 parent: mujoco.MjsBody | None = None, obstacle: bool = False) -> mujoco.MjsBody:
+        """A registered object body: ``free`` (a free joint), ``fixture`` (mocap: placed by the task, never
+        pushed), ``part`` (a child of ``parent``, e.g. a drawer or a handle, joints added by the caller)."""
+        if kind not in ("free", "fixture", "part"):
+            raise ValueError(f"unknown body kind {kind!r}; valid kinds: free, fixture, part")
+        holder = parent if kind == "part" else self.spec.worldbody
+        if holder is None:
+            raise ValueError("a part needs a parent body")
+        body = holder.add_body(name=name, pos=list(pos), mocap=kind == "fixture")
+        if kind == "free":
+            body.add_freejoint(name=f"{name}_joint")
+        self._register(name, obstacle)
+        return body
+
+    @staticmethod
+    def add_geom(body: mujoco.MjsBody, name: str | None, shape: str, size: tuple[float, ...],
+                 rgba: tuple[float, ...], pos: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                 quat: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0), mass: float = 0.0,
+                 friction: float = 1.0) -> mujoco.MjsGeom:
+        """A visible, colliding scene geom (``box``, ``cylinder``, ``capsule`` or ``sphere``)."""
+        kw: dict = {"name": name} if name else {}
+        return body.add_geom(
+            type=getattr(mujoco.mjtGeom, f"mjGEOM_{shape.upper()}"), size=list(size), rgba=list(rgba),
+            pos=list(pos), quat=list(quat), group=OBJECT_GROUP, mass=mass, friction=[friction, 0.005, 0.0001],
+            condim=3, contype=SCENE_CONTYPE, conaffinity=SCENE_CONAFFINITY, **kw,
+        )
+
     def add_box(
         self,
         name: str,
@@ -200,23 +228,9 @@ class SceneBuilder:
         friction: float = 1.0,
         obstacle: bool = False,
     ) -> mujoco.MjsBody:
-        """A box object (a free body, or static when ``free=False``) registered as an instance."""
-        body = self.spec.worldbody.add_body(name=name, pos=list(pos))
-        if free:
-            body.add_freejoint(name=f"{name}_joint")
-        body.add_geom(
-            name=name,
-            type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=list(half_size),
-            rgba=list(rgba),
-            group=OBJECT_GROUP,
-            mass=mass if free else 0.0,
-            friction=[friction, 0.005, 0.0001],
-            condim=3,
-            contype=SCENE_CONTYPE,
-            conaffinity=SCENE_CONAFFINITY,
-        )
-        self._register(name, obstacle)
+        """A box object (a free body, or a fixture when ``free=False``) whose geom shares its name."""
+        body = self.add_body(name, pos, "free" if free else "fixture", obstacle=obstacle)
+        self.add_geom(body, name, "box", half_size, rgba, mass=mass if free else 0.0, friction=friction)
         return body
 
     def register_body(self, name: str, obstacle: bool = False) -> None:
@@ -239,15 +253,12 @@ class SceneBuilder:
         geom_instance = np.full(model.ngeom, -1, dtype=np.int32)
         robot_root = model.body(robot.root_body).id
         for g in range(model.ngeom):
-            top = _top_body(model, model.geom_bodyid[g])
             if g == model.geom("table").id:
                 geom_instance[g] = 0
-            elif top == robot_root:
+            elif _top_body(model, model.geom_bodyid[g]) == robot_root:
                 geom_instance[g] = 1
             else:
-                top_name = model.body(top).name
-                if top_name in self._instances:
-                    geom_instance[g] = self._instances.index(top_name)
+                geom_instance[g] = _registered_ancestor(model, model.geom_bodyid[g], self._instances)
         obstacle_ids = [i for i, n in enumerate(self._instances) if n in self._obstacles]
         scene = Scene(
             model=model,
@@ -271,6 +282,16 @@ def _top_body(model: mujoco.MjModel, body: int) -> int:
     while model.body_parentid[body] != 0:
         body = model.body_parentid[body]
     return body
+
+
+def _registered_ancestor(model: mujoco.MjModel, body: int, instances: list[str]) -> int:
+    """Instance id of the nearest ancestor (or self) that is a registered object, -1 if none."""
+    while body != 0:
+        name = model.body(body).name
+        if name in instances:
+            return instances.index(name)
+        body = model.body_parentid[body]
+    return -1
 
 
 def _prefixed(info: RobotInfo) -> RobotInfo:

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from kgm3po.tasks.base import SPLITS, Expert, Task, TaskConfig
+from kgm3po.tasks.open_cabinet import OpenCabinet
 from kgm3po.tasks.pick_cube import PickCube
+from kgm3po.tasks.pick_place import PickPlace
+from kgm3po.tasks.po_pick import POPick
+from kgm3po.tasks.po_pick_place import POPickPlace
 
-TASKS: dict[str, type[Task]] = {cls.task_id: cls for cls in (PickCube,)}
-TASK_ORDER = ("pick-cube", "pick-place", "open-cabinet", "po-pick", "po-pick-place")
-"""Index order of the ``task_id`` one-hot; fixed even while some tasks are still being added."""
+TASKS: dict[str, type[Task]] = {cls.task_id: cls for cls in (PickCube, PickPlace, OpenCabinet, POPick, POPickPlace)}
+TASK_ORDER = tuple(TASKS)
+"""Index order of the ``task_id`` one-hot."""
 
 
 def task_class(name: str) -> type[Task]:

@@ -8,6 +8,7 @@ touch the env or the observation: they see the simulation through ``MujocoBacken
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -18,6 +19,7 @@ from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.geometry import yaw_quat
 from kgm3po.sim.scene import DOWN_QUAT, SceneBuilder
 from kgm3po.tasks.rewards import RewardTerm
+from kgm3po.tasks.skills import Skill
 
 SPLITS = ("train", "novel")
 
@@ -45,6 +47,41 @@ class Expert(ABC):
 
     @abstractmethod
     def act(self, sim: MujocoBackend, task: Task) -> np.ndarray: ...
+
+
+class ScriptedExpert(Expert):
+    """Runs a chain of skills built fresh each episode (``plan(sim)`` is called at the first step)."""
+
+    def __init__(self, plan: Callable[[MujocoBackend], list[Skill]]) -> None:
+        self.plan = plan
+        self.reset()
+
+    def reset(self) -> None:
+        self.skills: list[Skill] | None = None
+        self.index = 0
+        self.last = np.zeros(7)
+
+    @property
+    def phase(self) -> str:
+        if self.skills is None:
+            return "not started"
+        return type(self.skills[self.index]).__name__ if self.index < len(self.skills) else "done"
+
+    def act(self, sim: MujocoBackend, task: Task) -> np.ndarray:
+        if self.skills is None:
+            self.skills = self.plan(sim)
+            self.skills[0].start(sim)
+        while self.index < len(self.skills):
+            action = self.skills[self.index].act(sim)
+            if action is not None:
+                self.last = action
+                return action
+            self.index += 1
+            if self.index < len(self.skills):
+                self.skills[self.index].start(sim)
+        hold = np.zeros(7)
+        hold[6] = self.last[6]
+        return hold
 
 
 class Task(ABC):
@@ -118,15 +155,18 @@ class Task(ABC):
         sim.model.geom_rgba[mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, geom_name)] = rgba
 
 
-def sample_separated(
-    rng: np.random.Generator, n: int, low: np.ndarray, high: np.ndarray, min_dist: float, tries: int = 1000
-) -> np.ndarray:
-    """``n`` xy points uniform in a box, pairwise at least ``min_dist`` apart (rejection sampling)."""
+def sample_layout(rng: np.random.Generator, radii: list[float], low: np.ndarray, high: np.ndarray,
+                  forbid: tuple[np.ndarray, np.ndarray] | None = None, tries: int = 5000) -> np.ndarray:
+    """xy centres for objects of the given footprint radii, uniform in [low, high], no two closer than the sum
+    of their radii. With ``forbid = (lo, hi)``, the first object lands outside that box (held-out layouts)."""
     points: list[np.ndarray] = []
     for _ in range(tries):
+        i = len(points)
         p = rng.uniform(low, high)
-        if all(np.linalg.norm(p - q) >= min_dist for q in points):
+        if i == 0 and forbid is not None and np.all(p >= forbid[0]) and np.all(p <= forbid[1]):
+            continue
+        if all(np.linalg.norm(p - q) >= radii[i] + radii[j] for j, q in enumerate(points)):
             points.append(p)
-            if len(points) == n:
+            if len(points) == len(radii):
                 return np.array(points)
-    raise RuntimeError(f"could not place {n} objects {min_dist} m apart in {low}..{high}")
+    raise RuntimeError(f"could not place {len(radii)} objects (radii {radii}) in {low}..{high}")
