@@ -34,7 +34,7 @@ def test_reset_randomises_layout_colours_and_target():
         goals.add(env.task.goal)
         assert len(set(env.task.colours)) == 3
         d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)[np.triu_indices(3, 1)]
-        assert d.min() >= env.task.config.min_separation - 1e-9
+        assert d.min() >= 2 * env.task.config.cube_clearance - 1e-9
     assert len(targets) == 3 and len(goals) > 5
     assert np.std(np.array(layouts)[:, 0, 0]) > 0.03
 

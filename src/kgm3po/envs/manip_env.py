@@ -14,6 +14,9 @@ from kgm3po.sim.rendering import RENDER_MODES
 from kgm3po.sim.robots import ROBOTS
 from kgm3po.sim.scene import SCAN_CAMERAS, WRIST_CAMERA, CameraConfig, SceneBuilder, SimConfig
 from kgm3po.tasks import TASK_ORDER, TaskConfig, task_class
+from kgm3po.tasks.curriculum import CurriculumManager, CurriculumTargets, CurriculumTerm
+from kgm3po.tasks.curriculum import preset_terms as curriculum_presets
+from kgm3po.tasks.events import EventManager, EventTerm
 from kgm3po.tasks.rewards import RewardContext, RewardManager
 
 OBS_MODES = ("camera", "state")
@@ -36,6 +39,10 @@ class ManipulationEnv(gym.Env):
     replaces ``rgb`` by ``state``, the task's privileged state vector (no rendering).
     Action: (7,) in [-1, 1], see ``kgm3po.sim.controller``. ``info`` has ``success``, ``goal``,
     ``reward_terms`` and ``privileged`` (the task's evaluation quantities).
+
+    ``randomisation``: a preset (``default``: every domain-randomisation term on; ``none``) or a list of
+    ``EventTerm``; ``curriculum``: a preset (``none``, ``default``) or a list of ``CurriculumTerm``, driven
+    by ``set_progress(step)``; ``split``: ``train`` or ``novel`` (held-out colours, sizes, layouts).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -50,6 +57,9 @@ class ManipulationEnv(gym.Env):
         render_mode: str | None = None,
         task_config: TaskConfig | None = None,
         controller: ControllerConfig | None = None,
+        randomisation: str | list[EventTerm] = "default",
+        curriculum: str | list[CurriculumTerm] = "none",
+        split: str | None = None,
     ) -> None:
         check_choice("robot", robot, list(ROBOTS))
         check_choice("obs mode", obs_mode, OBS_MODES)
@@ -58,7 +68,12 @@ class ManipulationEnv(gym.Env):
             raise ValueError(f"unknown render_mode {render_mode!r}; valid: rgb_array")
         if not 16 <= image_size <= 512:
             raise ValueError(f"image_size {image_size} out of range; allowed 16..512")
-        self.task = task_class(task)(task_config)
+        cls = task_class(task)
+        if split is not None:  # shorthand for task_config=<Task config>(split=...)
+            if task_config is not None:
+                raise ValueError("give split either directly or inside task_config, not both")
+            task_config = cls.config_cls(split=split)
+        self.task = cls(task_config)
         self.robot_name, self.obs_mode, self.render_quality = robot, obs_mode, render_quality
         self.render_mode = render_mode
         builder = SceneBuilder(robot, SimConfig(camera=CameraConfig(width=image_size, height=image_size)))
@@ -67,6 +82,12 @@ class ManipulationEnv(gym.Env):
         self.sim = MujocoBackend(scene, controller)
         self.task.bind(self.sim)
         self.rewards = RewardManager(self.task.reward_terms())
+        terms = self.task.event_terms(randomisation) if isinstance(randomisation, str) else list(randomisation)
+        self.events = EventManager(terms, self.sim, self.task.randomised_bodies(self.sim),
+                                   self.task.free_bodies(self.sim), self.task.recoloured_geoms(self.sim))
+        cterms = curriculum_presets(curriculum) if isinstance(curriculum, str) else list(curriculum)
+        self.curriculum = CurriculumManager(cterms, CurriculumTargets(self.task, self.rewards, self.events))
+        self.randomisation = randomisation if isinstance(randomisation, str) else "custom"
         self.horizon = self.task.horizon
         self._wrist = scene.model.camera(WRIST_CAMERA).id
         self._task_onehot = np.zeros(len(TASK_ORDER), np.float32)
@@ -93,7 +114,7 @@ class ManipulationEnv(gym.Env):
         super().reset(seed=seed)
         self.sim.reset(self.sim.scene.home_qpos)
         self.task.reset(self.sim, self.np_random)
-        self.sim.forward()
+        self.events.reset(self.np_random)  # after the task laid out the scene; runs mj_forward
         self.sim.controller.reset(self.sim.data)
         self._steps = 0
         self._goal_vec = embed(self.task.goal).astype(np.float32)
@@ -109,6 +130,7 @@ class ManipulationEnv(gym.Env):
         a = np.clip(a, -1.0, 1.0)
         q_prev = self.sim.arm_qpos()
         prev = self._eval
+        self.events.step(self._steps)
         self.sim.step(a)
         self._steps += 1
         self._eval = self.task.evaluate(self.sim)
@@ -123,6 +145,10 @@ class ManipulationEnv(gym.Env):
         size = 256
         views = [self.sim.render(cam, size, size, "full").rgb for cam in (WRIST_CAMERA, SCAN_CAMERAS[0])]
         return np.concatenate(views, axis=1)
+
+    def set_progress(self, step: int) -> dict[str, float]:
+        """Training progress for the curriculum; returns the values its terms set."""
+        return self.curriculum.update(step)
 
     def close(self) -> None:
         self.sim.close()
@@ -142,7 +168,7 @@ class ManipulationEnv(gym.Env):
     def _observation(self) -> dict[str, np.ndarray]:
         obs: dict[str, np.ndarray] = {}
         if self.obs_mode == "camera":
-            rgb = self.sim.render(self._wrist, mode=self.render_quality).rgb
+            rgb = self.events.observe("rgb", self.sim.render(self._wrist, mode=self.render_quality).rgb)
             obs["rgb"] = np.ascontiguousarray(rgb.transpose(2, 0, 1))
         else:
             obs["state"] = self.task.privileged_state(self.sim).astype(np.float32)

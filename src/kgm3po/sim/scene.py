@@ -189,8 +189,14 @@ class SceneBuilder:
             )
 
     # ---------------------------------------------------------------- task objects
-    def add_body(self, name: str, pos: tuple[float, float, float] = (0.5, 0.0, 0.0), kind: str = "free",
-                 parent: mujoco.MjsBody | None = None, obstacle: bool = False) -> mujoco.MjsBody:
+    def add_body(
+        self,
+        name: str,
+        pos: tuple[float, float, float] = (0.5, 0.0, 0.0),
+        kind: str = "free",
+        parent: mujoco.MjsBody | None = None,
+        obstacle: bool = False,
+    ) -> mujoco.MjsBody:
         """A registered object body: ``free`` (a free joint), ``fixture`` (mocap: placed by the task, never
         pushed), ``part`` (a child of ``parent``, e.g. a drawer or a handle, joints added by the caller)."""
         if kind not in ("free", "fixture", "part"):
@@ -205,16 +211,32 @@ class SceneBuilder:
         return body
 
     @staticmethod
-    def add_geom(body: mujoco.MjsBody, name: str | None, shape: str, size: tuple[float, ...],
-                 rgba: tuple[float, ...], pos: tuple[float, float, float] = (0.0, 0.0, 0.0),
-                 quat: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0), mass: float = 0.0,
-                 friction: float = 1.0) -> mujoco.MjsGeom:
+    def add_geom(
+        body: mujoco.MjsBody,
+        name: str | None,
+        shape: str,
+        size: tuple[float, ...],
+        rgba: tuple[float, ...],
+        pos: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        quat: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0),
+        mass: float = 0.0,
+        friction: float = 1.0,
+    ) -> mujoco.MjsGeom:
         """A visible, colliding scene geom (``box``, ``cylinder``, ``capsule`` or ``sphere``)."""
         kw: dict = {"name": name} if name else {}
         return body.add_geom(
-            type=getattr(mujoco.mjtGeom, f"mjGEOM_{shape.upper()}"), size=list(size), rgba=list(rgba),
-            pos=list(pos), quat=list(quat), group=OBJECT_GROUP, mass=mass, friction=[friction, 0.005, 0.0001],
-            condim=3, contype=SCENE_CONTYPE, conaffinity=SCENE_CONAFFINITY, **kw,
+            type=getattr(mujoco.mjtGeom, f"mjGEOM_{shape.upper()}"),
+            size=list(size),
+            rgba=list(rgba),
+            pos=list(pos),
+            quat=list(quat),
+            group=OBJECT_GROUP,
+            mass=mass,
+            friction=[friction, 0.005, 0.0001],
+            condim=3,
+            contype=SCENE_CONTYPE,
+            conaffinity=SCENE_CONAFFINITY,
+            **kw,
         )
 
     def add_box(

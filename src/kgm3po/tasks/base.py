@@ -18,6 +18,7 @@ import numpy as np
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.geometry import yaw_quat
 from kgm3po.sim.scene import DOWN_QUAT, SceneBuilder
+from kgm3po.tasks.events import EventTerm, preset_terms
 from kgm3po.tasks.rewards import RewardTerm
 from kgm3po.tasks.skills import Skill
 
@@ -134,6 +135,23 @@ class Task(ABC):
     @abstractmethod
     def expert(self) -> Expert: ...
 
+    def randomised_bodies(self, sim: MujocoBackend) -> list[int]:
+        """Bodies domain randomisation acts on (mass, friction, colour): every registered task object."""
+        return list(sim.scene.object_bodies.values())
+
+    def free_bodies(self, sim: MujocoBackend) -> list[int]:
+        """The randomised bodies that move freely (pushes act on these)."""
+        m = sim.model
+        return [b for b in self.randomised_bodies(sim) if m.body_jntnum[b] and m.jnt_type[m.body_jntadr[b]] == mujoco.mjtJoint.mjJNT_FREE]
+
+    def recoloured_geoms(self, sim: MujocoBackend) -> list[int]:
+        """Geoms whose colour ``reset`` sets every episode."""
+        return []
+
+    def event_terms(self, preset: str) -> list[EventTerm]:
+        """The domain-randomisation terms of a preset for this task (override to change them)."""
+        return preset_terms(preset)
+
     @classmethod
     @abstractmethod
     def goal_strings(cls) -> list[str]:
@@ -155,8 +173,14 @@ class Task(ABC):
         sim.model.geom_rgba[mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, geom_name)] = rgba
 
 
-def sample_layout(rng: np.random.Generator, radii: list[float], low: np.ndarray, high: np.ndarray,
-                  forbid: tuple[np.ndarray, np.ndarray] | None = None, tries: int = 5000) -> np.ndarray:
+def sample_layout(
+    rng: np.random.Generator,
+    radii: list[float],
+    low: np.ndarray,
+    high: np.ndarray,
+    forbid: tuple[np.ndarray, np.ndarray] | None = None,
+    tries: int = 5000,
+) -> np.ndarray:
     """xy centres for objects of the given footprint radii, uniform in [low, high], no two closer than the sum
     of their radii. With ``forbid = (lo, hi)``, the first object lands outside that box (held-out layouts)."""
     points: list[np.ndarray] = []

@@ -73,6 +73,9 @@ class CubeTask(Task):
         self.target = 0
         self.colours = ["red"] * self.num_cubes
 
+    def recoloured_geoms(self, sim: MujocoBackend) -> list[int]:
+        return [sim.model.geom(n).id for n in self.cube_names]
+
     def palette(self) -> dict[str, tuple[float, float, float, float]]:
         return NOVEL_COLOURS if self.config.split == "novel" else TRAIN_COLOURS
 
@@ -81,8 +84,14 @@ class CubeTask(Task):
         return [t.format(colour=c) for t in cls.goal_templates for c in ALL_COLOURS]
 
     # ---------------------------------------------------------------- reset
-    def place_cubes(self, sim: MujocoBackend, rng: np.random.Generator, xy_target: np.ndarray,
-                    xy_others: np.ndarray, target_yaw: float = np.pi / 4) -> None:
+    def place_cubes(
+        self,
+        sim: MujocoBackend,
+        rng: np.random.Generator,
+        xy_target: np.ndarray,
+        xy_others: np.ndarray,
+        target_yaw: float = np.pi / 4,
+    ) -> None:
         """Colours, target choice and poses; the target goes to ``xy_target`` (yaw within +-``target_yaw``),
         the others to ``xy_others``."""
         names = list(self.palette())
@@ -126,8 +135,9 @@ class CubeTask(Task):
 
     def privileged_state(self, sim: MujocoBackend) -> np.ndarray:
         order = [self.target] + [i for i in range(self.num_cubes) if i != self.target]
-        parts = [np.concatenate([sim.data.xpos[self.cube_bodies[i]], sim.data.xquat[self.cube_bodies[i]]])
-                 for i in order]
+        parts = [
+            np.concatenate([sim.data.xpos[self.cube_bodies[i]], sim.data.xquat[self.cube_bodies[i]]]) for i in order
+        ]
         return np.concatenate([*parts, self.extra_state(sim)])
 
     def extra_state(self, sim: MujocoBackend) -> np.ndarray:

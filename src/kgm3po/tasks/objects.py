@@ -68,8 +68,15 @@ def add_cabinet(builder: SceneBuilder, spec: CabinetSpec) -> None:
     add(cab, "cabinet_right", "box", (d, t / 2, h), WOOD, pos=(0, -w + t / 2, 0))
     add(cab, "cabinet_back", "box", (t / 2, w, h), WOOD, pos=(d - t / 2, 0, 0))
     drawer = builder.add_body("drawer", (0, 0, 0), kind="part", parent=cab)
-    drawer.add_joint(name="drawer_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[-1, 0, 0],
-                     range=[0.0, spec.travel], damping=[4.0, 0, 0], armature=0.05, frictionloss=0.2)
+    drawer.add_joint(
+        name="drawer_slide",
+        type=mujoco.mjtJoint.mjJNT_SLIDE,
+        axis=[-1, 0, 0],
+        range=[0.0, spec.travel],
+        damping=[4.0, 0, 0],
+        armature=0.05,
+        frictionloss=0.2,
+    )
     gap = 0.004
     dw, dh, dd = w - t - gap, h - t - gap, d - t - 0.01
     front = (0.8, 0.75, 0.7, 1.0)
@@ -82,8 +89,15 @@ def add_cabinet(builder: SceneBuilder, spec: CabinetSpec) -> None:
     r = spec.handle_radius
     add(handle, "handle_bar", "box", (r, r, spec.handle_half_length), dark, mass=0.05, friction=1.5)
     for z in (-spec.handle_half_length * 0.8, spec.handle_half_length * 0.8):
-        add(handle, None, "box", (spec.handle_standoff / 2, 0.005, 0.005), dark,
-            pos=(spec.handle_standoff / 2, 0, z), mass=0.01)
+        add(
+            handle,
+            None,
+            "box",
+            (spec.handle_standoff / 2, 0.005, 0.005),
+            dark,
+            pos=(spec.handle_standoff / 2, 0, z),
+            mass=0.01,
+        )
 
 
 @dataclass(frozen=True)
@@ -112,12 +126,14 @@ def add_cover(builder: SceneBuilder, name: str, spec: CoverSpec, rgba=(0.9, 0.45
         theta = 2 * np.pi * i / spec.panels
         quat = quat_mul(yaw_quat(theta), axis_angle_to_quat(np.array([0.0, -tilt, 0.0])))
         pos = (mid * np.cos(theta), mid * np.sin(theta), h / 2)
-        builder.add_geom(body, None, "box", (spec.thickness, half_width, slant / 2), rgba, pos=pos,
-                         quat=tuple(quat), mass=0.01)
+        builder.add_geom(
+            body, None, "box", (spec.thickness, half_width, slant / 2), rgba, pos=pos, quat=tuple(quat), mass=0.01
+        )
     builder.add_geom(body, f"{name}_cap", "cylinder", (r1 + spec.thickness, 0.003), rgba, pos=(0, 0, h), mass=0.01)
     k = spec.knob_half
-    builder.add_geom(body, f"{name}_knob", "box", (k, k, 0.015), (0.2, 0.2, 0.22, 1.0), pos=(0, 0, h + 0.015),
-                     mass=0.01)
+    builder.add_geom(
+        body, f"{name}_knob", "box", (k, k, 0.015), (0.2, 0.2, 0.22, 1.0), pos=(0, 0, h + 0.015), mass=0.01
+    )
 
 
 def add_wall(builder: SceneBuilder, name: str, half_size: tuple[float, float, float]) -> None:

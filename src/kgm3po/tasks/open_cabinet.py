@@ -104,14 +104,23 @@ class OpenCabinet(Task):
 
     def privileged_state(self, sim: MujocoBackend) -> np.ndarray:
         pos = sim.data.mocap_pos[sim.model.body_mocapid[self.cabinet_body]]
-        return np.concatenate([pos, [np.sin(self.yaw), np.cos(self.yaw)], sim.data.xpos[self.handle_body],
-                               [sim.data.qpos[self.slide_qadr]]])
+        return np.concatenate(
+            [
+                pos,
+                [np.sin(self.yaw), np.cos(self.yaw)],
+                sim.data.xpos[self.handle_body],
+                [sim.data.qpos[self.slide_qadr]],
+            ]
+        )
 
     def expert(self) -> Expert:
         def plan(sim: MujocoBackend):
             # fingers close across the bar (along the cabinet's y); camera side towards the robot
             yaw = body_yaw(self.cabinet_body, period=np.pi, offset=np.pi)
             pull = np.array([-np.cos(self.yaw), -np.sin(self.yaw), 0.0]) * (self.travel + 0.02)
-            return [*grasp(self.grasp_point, yaw, hover=0.06), Offset(lambda s: pull, yaw, CLOSED, max_steps=14, speed=0.5)]
+            return [
+                *grasp(self.grasp_point, yaw, hover=0.06),
+                Offset(lambda s: pull, yaw, CLOSED, max_steps=14, speed=0.3),
+            ]
 
         return ScriptedExpert(plan)

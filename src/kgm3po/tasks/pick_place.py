@@ -56,8 +56,9 @@ class BinMixin:
         """Where the TCP releases the cube: over the bin centre, the cube's bottom ``above`` over the rim."""
         return self.bin_centre(sim) + np.array([0.0, 0.0, self.bin_spec.wall_height + cube_half + above])
 
-    def bin_quantities(self, pos: np.ndarray, cube_half: float, grasped: bool, tol: float,
-                       sim: MujocoBackend) -> dict[str, float]:
+    def bin_quantities(
+        self, pos: np.ndarray, cube_half: float, grasped: bool, tol: float, sim: MujocoBackend
+    ) -> dict[str, float]:
         centre = self.bin_centre(sim)
         over = bool(np.all(np.abs(pos[:2] - centre[:2]) <= self.bin_spec.inner_half))
         low = pos[2] - cube_half <= self.bin_spec.wall_height + tol
@@ -74,8 +75,11 @@ class PickPlace(BinMixin, CubeTask):
     env_name = "PickPlace"
     horizon = 24
     num_cubes = 2
-    goal_templates = ("put the {colour} cube in the bin", "place the {colour} cube into the square bin",
-                      "drop the {colour} cube in the box")
+    goal_templates = (
+        "put the {colour} cube in the bin",
+        "place the {colour} cube into the square bin",
+        "drop the {colour} cube in the box",
+    )
     config_cls = PickPlaceConfig
     config: PickPlaceConfig
 

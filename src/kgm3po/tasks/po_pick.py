@@ -49,8 +49,11 @@ class POPick(PickCube):
     partially_observable = True
     config_cls = POPickConfig
     config: POPickConfig
-    goal_templates = ("pick up the {colour} cube behind the wall", "find and lift the {colour} cube",
-                      "lift the {colour} cube")
+    goal_templates = (
+        "pick up the {colour} cube behind the wall",
+        "find and lift the {colour} cube",
+        "lift the {colour} cube",
+    )
 
     def build_extras(self, builder: SceneBuilder) -> None:
         add_wall(builder, "wall", self.config.wall_half)

@@ -45,8 +45,11 @@ class POPickPlace(BinMixin, CubeTask):
     num_cubes = 2
     config_cls = POPickPlaceConfig
     config: POPickPlaceConfig
-    goal_templates = ("put the {colour} cube under the cone in the bin", "uncover the {colour} cube and bin it",
-                      "find the {colour} cube and place it in the bin")
+    goal_templates = (
+        "put the {colour} cube under the cone in the bin",
+        "uncover the {colour} cube and bin it",
+        "find the {colour} cube and place it in the bin",
+    )
 
     def build_extras(self, builder: SceneBuilder) -> None:
         self.add_bin(builder)
@@ -70,7 +73,7 @@ class POPickPlace(BinMixin, CubeTask):
         cover_r = self.cover_spec.bottom_radius + 0.01
         low, high, forbid = self.config.region()
         # target (under the cover), distractor, bin, free spot for the cover
-        radii = [cover_r, self.config.cube_clearance, self.bin_spec.radius + 0.01, cover_r]
+        radii = [cover_r, self.config.cube_clearance, self.bin_spec.radius + 0.01, cover_r + 0.03]
         xy = sample_layout(rng, radii, low - np.array([0.02, 0.05]), high + np.array([0.04, 0.05]), forbid)
         self.place_cubes(sim, rng, xy[0], xy[1:2])
         self.place_bin(sim, xy[2])
@@ -120,7 +123,7 @@ class POPickPlace(BinMixin, CubeTask):
                 MoveTo(set_down, knob_yaw, CLOSED, tol=0.02, travel_z=spec.height + 0.08),
                 Hold(set_down, knob_yaw, OPEN, steps=2),
                 Offset(lambda s: np.array([0.0, 0.0, 0.05]), knob_yaw, OPEN),
-                *grasp(self.target_pos, cube_yaw, travel_z=spec.height + 0.06),
+                *grasp(self.target_pos, cube_yaw, hover=0.05, travel_z=spec.height + 0.06),
                 Offset(lambda s: np.array([0.0, 0.0, 0.06]), cube_yaw, CLOSED),
                 *place(drop, cube_yaw, travel_z=travel),
             ]

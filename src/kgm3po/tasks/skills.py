@@ -34,8 +34,9 @@ def symmetric_yaw(object_yaw: float, current_yaw: float, period: float) -> float
 
 def body_yaw(body: int, period: float = np.pi / 2, offset: float = 0.0) -> YawFn:
     """Grasp heading aligned with a body (a cube: period pi/2), nearest to the current commanded heading."""
-    return lambda sim: symmetric_yaw(heading(sim.data.xquat[body]) + offset, heading(sim.controller.target_quat),
-                                     period)
+    return lambda sim: symmetric_yaw(
+        heading(sim.data.xquat[body]) + offset, heading(sim.controller.target_quat), period
+    )
 
 
 def move_action(sim: MujocoBackend, pos: np.ndarray, yaw: float, grip: float) -> np.ndarray:
@@ -135,8 +136,9 @@ class Offset(Skill):
         return a
 
 
-def grasp(point: PointFn, yaw: YawFn, hover: float = 0.08, travel_z: float | None = None,
-          close_steps: int = 3) -> list[Skill]:
+def grasp(
+    point: PointFn, yaw: YawFn, hover: float = 0.08, travel_z: float | None = None, close_steps: int = 3
+) -> list[Skill]:
     """Above the point, down to it, close."""
     above = lambda sim: np.asarray(point(sim)) + np.array([0.0, 0.0, hover])  # noqa: E731
     return [

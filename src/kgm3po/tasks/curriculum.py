@@ -1,0 +1,96 @@
+"""Curriculum as a manager of named terms that set parameters from the training step count.
+
+The trainer calls ``env.set_progress(step)`` (``vector_env.call("set_progress", step)``); each term
+computes a value from the step and writes it: a task-config field (e.g. a success tolerance), the
+domain-randomisation range scale, or a reward weight.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+PRESETS = ("none", "default")
+
+
+def linear(step: int, start: float, end: float, steps: int, begin: int = 0) -> float:
+    """``start`` until ``begin``, then linearly to ``end`` over ``steps`` steps."""
+    frac = np.clip((step - begin) / max(steps, 1), 0.0, 1.0)
+    return float(start + frac * (end - start))
+
+
+@dataclass
+class CurriculumTargets:
+    """What curriculum terms may change."""
+
+    task: Any
+    rewards: Any
+    events: Any
+
+
+def task_param(t: CurriculumTargets, step: int, p: Mapping[str, Any]) -> float:
+    """Set ``task.config.<field>`` (if the task has it) along a linear schedule."""
+    value = linear(step, p["start"], p["end"], p["steps"], p.get("begin", 0))
+    if hasattr(t.task.config, p["field"]):
+        setattr(t.task.config, p["field"], value)
+    return value
+
+
+def randomisation_scale(t: CurriculumTargets, step: int, p: Mapping[str, Any]) -> float:
+    """Widen the domain-randomisation ranges from ``start`` to ``end`` (fractions of the preset's)."""
+    t.events.scale = linear(step, p["start"], p["end"], p["steps"], p.get("begin", 0))
+    return t.events.scale
+
+
+def reward_weight(t: CurriculumTargets, step: int, p: Mapping[str, Any]) -> float:
+    """Move the weight of reward term ``term`` along a linear schedule."""
+    value = linear(step, p["start"], p["end"], p["steps"], p.get("begin", 0))
+    t.rewards.set_weight(p["term"], value)
+    return value
+
+
+CurriculumFn = Callable[[CurriculumTargets, int, Mapping[str, Any]], float]
+
+
+@dataclass(frozen=True)
+class CurriculumTerm:
+    name: str
+    fn: CurriculumFn
+    params: Mapping[str, Any] = field(default_factory=dict)
+
+
+class CurriculumManager:
+    def __init__(self, terms: list[CurriculumTerm], targets: CurriculumTargets) -> None:
+        names = [t.name for t in terms]
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicate curriculum term names: {names}")
+        self.terms, self.targets = terms, targets
+        self.values: dict[str, float] = {}
+
+    def update(self, step: int) -> dict[str, float]:
+        if step < 0:
+            raise ValueError(f"training step must be >= 0, got {step}")
+        self.values = {t.name: t.fn(self.targets, step, t.params) for t in self.terms}
+        return dict(self.values)
+
+
+def default_terms() -> list[CurriculumTerm]:
+    """Looser success early, randomisation ramped in, shaping faded (the ``default`` preset)."""
+    return [
+        CurriculumTerm("lift_tolerance", task_param, {"field": "lift_height", "start": 0.03, "end": 0.05,
+                                                     "steps": 200_000}),
+        CurriculumTerm("open_tolerance", task_param, {"field": "open_fraction", "start": 0.5, "end": 0.75,
+                                                     "steps": 200_000}),
+        CurriculumTerm("randomisation", randomisation_scale, {"start": 0.0, "end": 1.0, "steps": 300_000}),
+        CurriculumTerm("shaping", reward_weight, {"term": "potential", "start": 5.0, "end": 2.0,
+                                                 "steps": 1_000_000}),
+    ]
+
+
+def preset_terms(preset: str) -> list[CurriculumTerm]:
+    if preset not in PRESETS:
+        raise ValueError(f"unknown curriculum preset {preset!r}; valid presets: {', '.join(PRESETS)}")
+    return [] if preset == "none" else default_terms()
