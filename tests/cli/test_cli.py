@@ -19,7 +19,13 @@ def kgm3po(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 def test_envs_lists_ids():
     out = kgm3po("envs").stdout.split()
-    assert "kgm3po/PickCube-Franka-v0" in out and "kgm3po/PickCube-UR5e-v0" in out
+    assert len(out) == 10 and "kgm3po/PickCube-Franka-v0" in out and "kgm3po/POPickPlace-UR5e-v0" in out
+
+
+@pytest.mark.parametrize("task", ["pick-place", "open-cabinet", "po-pick", "po-pick-place"])
+def test_every_task_is_accepted(task):
+    d = json.loads(kgm3po("expert", "--task", task, "--robot", "franka", "--episodes", "1", "--json").stdout)
+    assert d["env_id"].startswith("kgm3po/") and d["episodes"] == 1
 
 
 @pytest.mark.parametrize("policy", ["expert", "random"])
@@ -76,7 +82,7 @@ def test_demo_writes_a_run_directory(tmp_path: Path):
 @pytest.mark.parametrize(
     "args,needle",
     [
-        (["expert", "--task", "fold-laundry"], "valid tasks: pick-cube"),
+        (["expert", "--task", "fold-laundry"], "valid tasks: pick-cube, pick-place, open-cabinet"),
         (["random", "--robot", "kuka"], "valid robots: franka, ur5e"),
         (["bench", "env", "--obs", "lidar"], "valid obs modes: state, camera"),
         (["expert", "--episodes", "-3"], "positive integer"),

@@ -10,14 +10,17 @@ from gymnasium.utils.env_checker import check_env
 import kgm3po  # noqa: F401 - registers the env ids
 from kgm3po.envs import env_ids, make_env
 from kgm3po.envs.manip_env import PROPRIO_DIM
+from kgm3po.tasks import TASKS
 
-IDS = ["kgm3po/PickCube-Franka-v0", "kgm3po/PickCube-UR5e-v0"]
+IDS = env_ids()
+TASK_ROBOTS = [(t, r) for t in TASKS for r in ("franka", "ur5e")]
 
 
-def test_env_ids_registered():
-    assert set(IDS) <= set(env_ids())
-    for eid in env_ids():
-        assert eid in gym.registry
+def test_ten_env_ids_registered():
+    assert len(IDS) == 10
+    for task in ("PickCube", "PickPlace", "OpenCabinet", "POPick", "POPickPlace"):
+        for robot in ("Franka", "UR5e"):
+            assert f"kgm3po/{task}-{robot}-v0" in gym.registry
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
@@ -41,9 +44,9 @@ def _rollout(env, seed: int, steps: int = 24):
     return frames, rewards
 
 
-@pytest.mark.parametrize("robot", ["franka", "ur5e"])
-def test_same_seed_gives_bit_identical_episode(robot):
-    a, b = make_env("pick-cube", robot), make_env("pick-cube", robot)
+@pytest.mark.parametrize("task,robot", TASK_ROBOTS)
+def test_same_seed_gives_bit_identical_episode(task, robot):
+    a, b = make_env(task, robot), make_env(task, robot)  # camera obs, default randomisation
     fa, ra = _rollout(a, 7)
     _rollout(b, 3)  # a different episode first: no state may leak into the next one
     fb, rb = _rollout(b, 7)
@@ -110,7 +113,7 @@ def test_horizon_truncates():
 
 
 def test_bad_constructor_arguments():
-    with pytest.raises(ValueError, match="valid tasks: pick-cube"):
+    with pytest.raises(ValueError, match="valid tasks: pick-cube, pick-place, open-cabinet, po-pick, po-pick-place"):
         make_env("stack-cubes", "franka")
     with pytest.raises(ValueError, match="valid obs modes: camera, state"):
         make_env("pick-cube", "franka", obs_mode="depth")

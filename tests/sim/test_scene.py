@@ -39,3 +39,15 @@ def test_unknown_robot():
 def test_unreachable_home_is_reported():
     with pytest.raises(RuntimeError, match="unreachable"):
         SceneBuilder("ur5e").compile(np.array([2.0, 0.0, 0.2]), DOWN_QUAT)
+
+
+def test_axis_angle_round_trip():
+    from kgm3po.sim.geometry import axis_angle_to_quat, quat_error
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        axis = rng.normal(size=3)
+        v = axis / np.linalg.norm(axis) * rng.uniform(0.01, 3.0)
+        q = axis_angle_to_quat(v)
+        assert abs(np.linalg.norm(q) - 1.0) < 1e-12
+        np.testing.assert_allclose(quat_error(q, np.array([1.0, 0, 0, 0])), v, atol=1e-9)

@@ -1,26 +1,10 @@
-"""pick-cube: randomisation, evaluation, and the solvability / difficulty bounds of DESIGN §3."""
+"""pick-cube specifics: randomisation, the success condition, failure."""
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from kgm3po.envs import make_env
-from kgm3po.eval.rollouts import run_episodes
-from kgm3po.tasks import PickCube, task_class
-
-
-@pytest.mark.parametrize("robot", ["franka", "ur5e"])
-def test_expert_succeeds_on_100_seeds(robot):
-    s = run_episodes("pick-cube", robot, "expert", 100, seed=0)
-    assert s.success_rate >= 0.9, s.success_rate
-    assert s.mean_length <= PickCube.horizon
-
-
-@pytest.mark.parametrize("robot", ["franka", "ur5e"])
-def test_random_policy_rarely_succeeds(robot):
-    s = run_episodes("pick-cube", robot, "random", 100, seed=0)
-    assert s.success_rate <= 0.05, s.success_rate
 
 
 def test_reset_randomises_layout_colours_and_target():
@@ -58,9 +42,3 @@ def test_cube_off_the_table_is_a_failure():
     env.sim.forward()
     _, _, term, trunc, info = env.step(np.zeros(7))
     assert term and not trunc and info["privileged"]["failure"] == 1.0
-
-
-def test_docstring_sections():
-    doc = task_class("pick-cube").__doc__
-    for section in ("Task:", "Randomisation:", "Success:"):
-        assert section in doc

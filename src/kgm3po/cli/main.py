@@ -96,6 +96,13 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", type=Path, default=None, help="run directory (default runs/demo-<task>-<robot>-<time>)")
     d.add_argument("--no-video", action="store_true")
 
+    c = sub.add_parser("calibrate", help="measure R_rand and R_exp per env and write the calibration file")
+    c.add_argument("--episodes", type=_positive("--episodes"), default=100)
+    c.add_argument("--seed", type=int, default=1000)
+    c.add_argument("--out", type=Path, default=None, help="output JSON (default: the file shipped in the package)")
+    c.add_argument("--tasks", type=_choice("task", list(TASKS)), nargs="+", default=None)
+    c.add_argument("--robots", type=_choice("robot", list(ROBOTS)), nargs="+", default=None)
+
     g = sub.add_parser("embed-goals", help="rebuild the shipped goal-embedding table from every task's templates")
     g.add_argument("--out", type=Path, default=None)
     return parser
@@ -169,6 +176,19 @@ def _cmd_demo(args: argparse.Namespace) -> None:
     print((out / "report.md").read_text())
 
 
+def _cmd_calibrate(args: argparse.Namespace) -> None:
+    from kgm3po.eval.calibration import calibrate, shipped_path, write_calibration
+
+    data = calibrate(args.episodes, seed=args.seed, tasks=args.tasks, robots=args.robots)
+    path = write_calibration(data, args.out or shipped_path())
+    for eid, row in data["envs"].items():
+        print(
+            f"{eid:34s} R_rand {row['R_rand']:7.2f}  R_exp {row['R_exp']:7.2f}  "
+            f"success rand {row['success_rand']:.2f} exp {row['success_exp']:.2f}"
+        )
+    print(f"wrote {path}")
+
+
 def _cmd_embed_goals(args: argparse.Namespace) -> None:
     from kgm3po.envs.language import encode_with_model, shipped_table_path, write_table
 
@@ -183,6 +203,7 @@ COMMANDS = {
     "expert": _cmd_rollout,
     "random": _cmd_rollout,
     "bench": _cmd_bench,
+    "calibrate": _cmd_calibrate,
     "render": _cmd_render,
     "demo": _cmd_demo,
     "embed-goals": _cmd_embed_goals,

@@ -83,8 +83,13 @@ class ManipulationEnv(gym.Env):
         self.task.bind(self.sim)
         self.rewards = RewardManager(self.task.reward_terms())
         terms = self.task.event_terms(randomisation) if isinstance(randomisation, str) else list(randomisation)
-        self.events = EventManager(terms, self.sim, self.task.randomised_bodies(self.sim),
-                                   self.task.free_bodies(self.sim), self.task.recoloured_geoms(self.sim))
+        self.events = EventManager(
+            terms,
+            self.sim,
+            self.task.randomised_bodies(self.sim),
+            self.task.free_bodies(self.sim),
+            self.task.recoloured_geoms(self.sim),
+        )
         cterms = curriculum_presets(curriculum) if isinstance(curriculum, str) else list(curriculum)
         self.curriculum = CurriculumManager(cterms, CurriculumTargets(self.task, self.rewards, self.events))
         self.randomisation = randomisation if isinstance(randomisation, str) else "custom"
@@ -114,7 +119,7 @@ class ManipulationEnv(gym.Env):
         super().reset(seed=seed)
         self.sim.reset(self.sim.scene.home_qpos)
         self.task.reset(self.sim, self.np_random)
-        self.events.reset(self.np_random)  # after the task laid out the scene; runs mj_forward
+        self.events.reset(self.np_random, seeded=seed is not None)  # after the task's layout; runs mj_forward
         self.sim.controller.reset(self.sim.data)
         self._steps = 0
         self._goal_vec = embed(self.task.goal).astype(np.float32)

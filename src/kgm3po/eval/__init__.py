@@ -1,1 +1,5 @@
-"""Evaluation: rollouts, speed measurements, reports (DESIGN §9)."""
+"""Evaluation: rollouts, score calibration, speed measurements, the demo job (DESIGN §9)."""
+
+from kgm3po.eval.calibration import load_calibration, normalized_score
+
+__all__ = ["load_calibration", "normalized_score"]

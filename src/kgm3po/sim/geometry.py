@@ -22,8 +22,12 @@ def mat_to_quat(mat: np.ndarray) -> np.ndarray:
 
 def axis_angle_to_quat(rotvec: np.ndarray) -> np.ndarray:
     """Quaternion of a rotation vector (axis * angle)."""
+    rotvec = np.asarray(rotvec, dtype=np.float64)
+    angle = float(np.linalg.norm(rotvec))
+    if angle < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0])
     quat = np.empty(4)
-    mujoco.mju_axisAngle2Quat(quat, np.asarray(rotvec, dtype=np.float64), 1.0)
+    mujoco.mju_axisAngle2Quat(quat, rotvec / angle, angle)
     return quat
 
 

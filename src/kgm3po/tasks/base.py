@@ -142,7 +142,11 @@ class Task(ABC):
     def free_bodies(self, sim: MujocoBackend) -> list[int]:
         """The randomised bodies that move freely (pushes act on these)."""
         m = sim.model
-        return [b for b in self.randomised_bodies(sim) if m.body_jntnum[b] and m.jnt_type[m.body_jntadr[b]] == mujoco.mjtJoint.mjJNT_FREE]
+        return [
+            b
+            for b in self.randomised_bodies(sim)
+            if m.body_jntnum[b] and m.jnt_type[m.body_jntadr[b]] == mujoco.mjtJoint.mjJNT_FREE
+        ]
 
     def recoloured_geoms(self, sim: MujocoBackend) -> list[int]:
         """Geoms whose colour ``reset`` sets every episode."""

@@ -80,13 +80,14 @@ class CurriculumManager:
 def default_terms() -> list[CurriculumTerm]:
     """Looser success early, randomisation ramped in, shaping faded (the ``default`` preset)."""
     return [
-        CurriculumTerm("lift_tolerance", task_param, {"field": "lift_height", "start": 0.03, "end": 0.05,
-                                                     "steps": 200_000}),
-        CurriculumTerm("open_tolerance", task_param, {"field": "open_fraction", "start": 0.5, "end": 0.75,
-                                                     "steps": 200_000}),
+        CurriculumTerm(
+            "lift_tolerance", task_param, {"field": "lift_height", "start": 0.03, "end": 0.05, "steps": 200_000}
+        ),
+        CurriculumTerm(
+            "open_tolerance", task_param, {"field": "open_fraction", "start": 0.5, "end": 0.75, "steps": 200_000}
+        ),
         CurriculumTerm("randomisation", randomisation_scale, {"start": 0.0, "end": 1.0, "steps": 300_000}),
-        CurriculumTerm("shaping", reward_weight, {"term": "potential", "start": 5.0, "end": 2.0,
-                                                 "steps": 1_000_000}),
+        CurriculumTerm("shaping", reward_weight, {"term": "potential", "start": 5.0, "end": 2.0, "steps": 1_000_000}),
     ]
 
 

@@ -1,6 +1,7 @@
 """Domain randomisation as an event manager of named terms (Isaac Lab style: function, mode, parameters).
 
-Modes: ``startup`` (once, at the first reset), ``reset`` (every reset, after the task laid out its
+Modes: ``startup`` (at the first reset and at every explicitly seeded reset, so that a seed fixes the
+whole episode whatever ran before), ``reset`` (every reset, after the task laid out its
 scene), ``interval`` (every ``interval`` control steps, before the physics) and ``observation`` (applied
 to each rendered image: RGB and depth noise). Model parameters a term changes are restored to their
 nominal values before each re-draw, so draws never compound. ``scale`` (0..1, set by the curriculum)
@@ -188,14 +189,21 @@ def default_terms() -> list[EventTerm]:
 class EventManager:
     """Applies the terms of each mode at the right time."""
 
-    def __init__(self, terms: list[EventTerm], sim: MujocoBackend, bodies: list[int], free_bodies: list[int],
-                 recoloured: list[int] | None = None) -> None:
+    def __init__(
+        self,
+        terms: list[EventTerm],
+        sim: MujocoBackend,
+        bodies: list[int],
+        free_bodies: list[int],
+        recoloured: list[int] | None = None,
+    ) -> None:
         names = [t.name for t in terms]
         if len(set(names)) != len(names):
             raise ValueError(f"duplicate event term names: {names}")
         self.terms = terms
-        self.ctx = EventContext(sim=sim, bodies=bodies, free_bodies=free_bodies, recoloured=recoloured or [],
-                                rng=np.random.default_rng(0))
+        self.ctx = EventContext(
+            sim=sim, bodies=bodies, free_bodies=free_bodies, recoloured=recoloured or [], rng=np.random.default_rng(0)
+        )
         self._started = False
 
     @property
@@ -206,11 +214,11 @@ class EventManager:
     def scale(self, value: float) -> None:
         self.ctx.scale = float(np.clip(value, 0.0, 1.0))
 
-    def reset(self, rng: np.random.Generator) -> None:
-        """Re-seed from the env's generator, run startup terms once, then the reset terms."""
+    def reset(self, rng: np.random.Generator, seeded: bool = False) -> None:
+        """Re-seed from the env's generator; startup terms on the first or a seeded reset; then reset terms."""
         self.ctx.rng = np.random.default_rng(rng.integers(2**63))
         self.ctx.sim.data.xfrc_applied[:] = 0.0
-        if not self._started:
+        if seeded or not self._started:
             self._run("startup")
             self._started = True
         self._run("reset")

@@ -1,11 +1,11 @@
 """po-pick: pick-cube with the target hidden behind a wall (partially observable).
 
 Task:
-    As pick-cube, but a 16 cm wall stands across the table and the target lies behind it, out of the
+    As pick-cube, but an 18 cm wall stands across the table and the target lies behind it, out of the
     wrist camera's initial view; the distractors lie in front. Reach over the wall, grasp the named cube
     and lift it.
 Randomisation:
-    Wall x in [0.55, 0.58] m, lateral shift +-4 cm; target 9-12 cm behind the wall, y in [-0.14, 0.14],
+    Wall x in [0.55, 0.58] m, lateral shift +-4 cm; target 10-13 cm behind the wall, y in [-0.14, 0.14],
     yaw within +-22.5 deg;
     distractors in front of it; colours, target choice and goal template as pick-cube. ``novel``: held-out
     colours and 4.8 cm cubes, the wall at x [0.52, 0.55] and the target further out in y (|y| 0.14-0.2).
@@ -31,13 +31,13 @@ from kgm3po.tasks.skills import CLOSED, Offset, body_yaw, grasp
 
 @dataclass
 class POPickConfig(CubeTaskConfig):
-    wall_half: tuple[float, float, float] = (0.01, 0.25, 0.08)
-    """Wall half extents (m): 2 cm thick, 50 cm wide, 16 cm tall."""
+    wall_half: tuple[float, float, float] = (0.01, 0.25, 0.09)
+    """Wall half extents (m): 2 cm thick, 50 cm wide, 18 cm tall."""
     wall_x: tuple[float, float] = (0.55, 0.58)
     """Range of the wall's x (train)."""
     novel_wall_x: tuple[float, float] = (0.52, 0.55)
     """Range of the wall's x (novel)."""
-    behind: tuple[float, float] = (0.09, 0.12)
+    behind: tuple[float, float] = (0.10, 0.13)
     """Target distance behind the wall's centre plane (m)."""
 
 
