@@ -13,7 +13,8 @@ from pathlib import Path
 
 from kgm3po.sim.rendering import RENDER_MODES
 from kgm3po.sim.robots import ROBOTS
-from kgm3po.tasks import TASKS
+from kgm3po.tasks import SPLITS, TASKS
+from kgm3po.tasks.events import PRESETS as EVENT_PRESETS
 
 EXIT_USAGE = 2
 
@@ -53,6 +54,22 @@ class _Parser(argparse.ArgumentParser):
 def _task_robot(p: argparse.ArgumentParser, default_task: str | None = "pick-cube") -> None:
     p.add_argument("--task", type=_choice("task", list(TASKS)), default=default_task, help=f"one of {', '.join(TASKS)}")
     p.add_argument("--robot", type=_choice("robot", list(ROBOTS)), default="franka", help=f"one of {', '.join(ROBOTS)}")
+    p.add_argument(
+        "--randomisation",
+        type=_choice("randomisation preset", list(EVENT_PRESETS)),
+        default="default",
+        help="domain randomisation: default (every term on) or none",
+    )
+    p.add_argument(
+        "--split",
+        type=_choice("split", list(SPLITS)),
+        default="train",
+        help="train, or novel (held-out colours, sizes, layouts)",
+    )
+
+
+def _env_kwargs(args: argparse.Namespace) -> dict:
+    return {"randomisation": args.randomisation, "split": args.split}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -117,7 +134,9 @@ def _cmd_envs(args: argparse.Namespace) -> None:
 def _cmd_rollout(args: argparse.Namespace) -> None:
     from kgm3po.eval.rollouts import run_episodes
 
-    s = run_episodes(args.task, args.robot, args.command, args.episodes, seed=args.seed, progress=not args.json)
+    s = run_episodes(
+        args.task, args.robot, args.command, args.episodes, seed=args.seed, progress=not args.json, **_env_kwargs(args)
+    )
     d = s.to_dict(with_episodes=args.per_episode)
     if args.json:
         print(json.dumps(d))
@@ -143,6 +162,7 @@ def _cmd_bench(args: argparse.Namespace) -> None:
         render_quality=args.render_mode,
         seed=args.seed,
         breakdown=not args.no_breakdown,
+        **_env_kwargs(args),
     )
     print(json.dumps(res) if args.json else "\n".join(f"{k}: {v}" for k, v in res.items()))
 
@@ -155,7 +175,7 @@ def _cmd_render(args: argparse.Namespace) -> None:
 
     if args.out is None and args.video is None:
         raise UsageError("render needs --out FILE.png and/or --video FILE.mp4")
-    env = make_env(args.task, args.robot, obs_mode="camera")
+    env = make_env(args.task, args.robot, obs_mode="camera", **_env_kwargs(args))
     if args.out is not None:
         env.reset(seed=args.seed)
         args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -171,7 +191,9 @@ def _cmd_render(args: argparse.Namespace) -> None:
 def _cmd_demo(args: argparse.Namespace) -> None:
     from kgm3po.eval.demo import run_demo
 
-    out = run_demo(args.task, args.robot, args.episodes, seed=args.seed, out=args.out, video=not args.no_video)
+    out = run_demo(
+        args.task, args.robot, args.episodes, seed=args.seed, out=args.out, video=not args.no_video, **_env_kwargs(args)
+    )
     print(f"wrote {out}/report.md")
     print((out / "report.md").read_text())
 

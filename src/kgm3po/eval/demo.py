@@ -48,16 +48,17 @@ def run_demo(
     seed: int = 0,
     out: Path | None = None,
     video: bool = True,
+    **env_kwargs,
 ) -> Path:
     """Evaluate the expert and a random policy, record one expert episode, write report + summary."""
     out = out or Path("runs") / f"demo-{task}-{robot}-{time.strftime('%Y%m%d-%H%M%S')}"
     t0 = time.perf_counter()
-    expert = run_episodes(task, robot, "expert", episodes, seed=seed, progress=True)
-    random = run_episodes(task, robot, "random", episodes, seed=seed, progress=True)
+    expert = run_episodes(task, robot, "expert", episodes, seed=seed, progress=True, **env_kwargs)
+    random = run_episodes(task, robot, "random", episodes, seed=seed, progress=True, **env_kwargs)
     files: dict[str, Path | str] = {}
     clip = {}
     if video:
-        env = make_env(task, robot, obs_mode="camera")
+        env = make_env(task, robot, obs_mode="camera", **env_kwargs)
         tmp_video = Path(tempfile.mkstemp(suffix=".mp4")[1])
         clip = record_episode(env, "expert", seed, tmp_video)
         env.close()

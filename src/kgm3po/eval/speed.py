@@ -13,9 +13,11 @@ from kgm3po.envs.vector import make_vector_env
 from kgm3po.sim.gl import select_gl_backend
 
 
-def step_breakdown(task: str, robot: str, steps: int = 200, render_quality: str = "fast", seed: int = 0) -> dict:
+def step_breakdown(
+    task: str, robot: str, steps: int = 200, render_quality: str = "fast", seed: int = 0, **env_kwargs
+) -> dict:
     """Mean milliseconds per env step of IK, physics, wrist render and everything else, one env in-process."""
-    env = make_env(task, robot, obs_mode="camera", render_quality=render_quality)
+    env = make_env(task, robot, obs_mode="camera", render_quality=render_quality, **env_kwargs)
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     sim = env.sim
@@ -59,12 +61,19 @@ def bench_env(
     seed: int = 0,
     warmup: int = 10,
     breakdown: bool = True,
+    **env_kwargs,
 ) -> dict:
     """Env-steps per second of a batched vector env under uniform-random actions."""
     if num_envs < 1 or steps < 1:
         raise ValueError(f"num_envs and steps must be >= 1, got {num_envs} and {steps}")
     venv = make_vector_env(
-        task, robot, num_envs=num_envs, num_workers=num_workers, obs_mode=obs, render_quality=render_quality
+        task,
+        robot,
+        num_envs=num_envs,
+        num_workers=num_workers,
+        obs_mode=obs,
+        render_quality=render_quality,
+        **env_kwargs,
     )
     rng = np.random.default_rng(seed)
     venv.reset(seed=seed)
@@ -90,7 +99,10 @@ def bench_env(
         "cores": os.cpu_count(),
         "mujoco": mujoco.__version__,
         "gl": select_gl_backend() if obs == "camera" else "none",
+        "randomisation": env_kwargs.get("randomisation", "default"),
     }
     if breakdown and obs == "camera":
-        result["breakdown_ms_per_step"] = step_breakdown(task, robot, render_quality=render_quality, seed=seed)
+        result["breakdown_ms_per_step"] = step_breakdown(
+            task, robot, render_quality=render_quality, seed=seed, **env_kwargs
+        )
     return result

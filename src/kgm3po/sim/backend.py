@@ -34,6 +34,8 @@ class MujocoBackend:
         self._obstacle_geom = np.zeros(m.ngeom, bool)
         self._obstacle_geom[scene.obstacle_geoms] = True
         self._left = self._body_geom_mask(robot.left_finger_bodies)
+        self._pairs_key: tuple[float, int] | None = None
+        self._pairs = np.zeros((0, 2), dtype=np.int32)
         self._right = self._body_geom_mask(robot.right_finger_bodies)
 
     def _body_geom_mask(self, bodies: tuple[str, ...]) -> np.ndarray:
@@ -44,6 +46,7 @@ class MujocoBackend:
     def reset(self, qpos: np.ndarray) -> None:
         """Zero velocities, set ``qpos``, hold the arm there and anchor the controller."""
         mujoco.mj_resetData(self.model, self.data)
+        self._pairs_key = None
         self.data.qpos[:] = qpos
         mujoco.mj_forward(self.model, self.data)
         self.data.ctrl[self.controller.arm_act] = qpos[self.arm_qadr]
@@ -57,6 +60,7 @@ class MujocoBackend:
 
     def forward(self) -> None:
         mujoco.mj_forward(self.model, self.data)
+        self._pairs_key = None
 
     # ------------------------------------------------------------------ state
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -83,8 +87,13 @@ class MujocoBackend:
         )
 
     def _contact_pairs(self) -> np.ndarray:
-        n = self.data.ncon
-        return self.data.contact.geom[:n] if n else np.zeros((0, 2), dtype=np.int32)
+        """Geom pairs in contact, read once per physics state (evaluate() asks several times)."""
+        key = (self.data.time, self.data.ncon)
+        if key != self._pairs_key:
+            n = self.data.ncon
+            self._pairs = self.data.contact.geom[:n].copy() if n else np.zeros((0, 2), dtype=np.int32)
+            self._pairs_key = key
+        return self._pairs
 
     def touching(self, mask_a: np.ndarray, mask_b: np.ndarray) -> bool:
         """Whether any geom selected by ``mask_a`` is in contact with one selected by ``mask_b``."""

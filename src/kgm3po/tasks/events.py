@@ -161,8 +161,8 @@ def camera_intrinsics(ctx: EventContext, p: Mapping[str, Any]) -> None:
 # ------------------------------------------------------------------ observation terms
 def rgb_noise(ctx: EventContext, p: Mapping[str, Any], image: np.ndarray) -> np.ndarray:
     """Additive Gaussian pixel noise (std in uint8 levels)."""
-    noisy = image.astype(np.float32) + ctx.rng.normal(0.0, p["std"] * ctx.scale, image.shape)
-    return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+    noise = ctx.rng.standard_normal(image.shape, dtype=np.float32) * np.float32(p["std"] * ctx.scale)
+    return np.clip(np.rint(image + noise), 0, 255).astype(np.uint8)
 
 
 def depth_noise(ctx: EventContext, p: Mapping[str, Any], depth: np.ndarray) -> np.ndarray:
@@ -239,7 +239,7 @@ class EventManager:
         for t in self.terms:
             if t.mode == mode:
                 t.fn(self.ctx, t.params)
-        mujoco.mj_forward(self.ctx.sim.model, self.ctx.sim.data)
+        self.ctx.sim.forward()
 
 
 def preset_terms(preset: str) -> list[EventTerm]:
