@@ -51,14 +51,18 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true")
     p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--repeats", type=int, default=3, help="runs per configuration; the median is reported")
     args = p.parse_args()
     rows = []
     for robot, obs, n, w, rand in CONFIGS[1:2] if args.quick else CONFIGS:
-        r = run(robot, obs, n, w, rand, args.steps if n > 1 else args.steps * 4)
+        runs = [run(robot, obs, n, w, rand, args.steps if n > 1 else args.steps * 4) for _ in range(args.repeats)]
+        runs.sort(key=lambda r: r["steps_per_s"])
+        r = dict(runs[len(runs) // 2], all_steps_per_s=[x["steps_per_s"] for x in runs])
         rows.append(r)
         print(
             f"{robot:7s} {obs:7s} DR={rand:8s} envs={n:3d} workers={r['num_workers']} "
-            f"{r['steps_per_s']:8.1f} env-steps/s {r.get('breakdown_ms_per_step', '')}",
+            f"median {r['steps_per_s']:8.1f} env-steps/s of {r['all_steps_per_s']} "
+            f"{r.get('breakdown_ms_per_step', '')}",
             flush=True,
         )
     out = Path(__file__).parent / "results" / f"env_{time.strftime('%Y%m%d-%H%M%S')}.json"

@@ -29,8 +29,8 @@ class ControllerConfig:
     """Rotation of a full-scale action (rad)."""
     damping: float = 0.05
     """DLS damping lambda."""
-    iterations: int = 2
-    """IK iterations per control step (each re-linearises at the iterate; warm-started from the last targets)."""
+    iterations: int = 1
+    """IK iterations per control step (warm-started from the last targets, so one suffices at 10 Hz)."""
     null_space_gain: float = 0.3
     """Pull towards the home posture in the Jacobian's null space (redundant arms only)."""
     max_lead: float = 0.1

@@ -6,14 +6,17 @@ is the OpenCV pinhole matrix K (x right, y down, z forward; pixel centres at int
 d back-projects to ``pose @ [d (u - cx) / fx, d (v - cy) / fy, d, 1]``. Depth is the distance along the
 optical axis (z), in metres.
 
-Render modes: ``fast`` draws collision / proxy geometry (geom groups 0, 1, 3, 4) with no shadows,
-reflections, skybox or multisampling — the training mode; ``full`` draws the visual meshes (groups 0-2)
-with shadows — for videos and figures. Neither multisamples (MSAA would blend depth and ids at edges).
+Render modes: ``fast`` draws collision / proxy geometry (geom groups 0, 1, 3, 4) with two lights (the
+headlight and the key light) and no shadows, reflections or skybox — the training mode; ``full`` draws
+the visual meshes (groups 0-2) with every light and shadows — for videos and figures. Neither
+multisamples (MSAA would blend depth and ids at edges).
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import weakref
 from dataclasses import dataclass
 
 import mujoco
@@ -21,7 +24,9 @@ import numpy as np
 
 from kgm3po.sim.gl import gl_context
 
+_LIVE: weakref.WeakSet[Renderer] = weakref.WeakSet()
 RENDER_MODES = ("fast", "full")
+FAST_LIGHTS = 2
 _FLIP_YZ = np.diag([1.0, -1.0, -1.0])
 
 
@@ -80,6 +85,7 @@ class Renderer:
         self.model, self.width, self.height, self.mode = model, width, height, mode
         self.geom_instance = geom_instance
         self._gl = gl_context(width, height)
+        _LIVE.add(self)
         vis = model.vis
         q = vis.quality
         saved = (vis.global_.offwidth, vis.global_.offheight, q.offsamples, q.numslices, q.numstacks, q.numquads)
@@ -122,6 +128,8 @@ class Renderer:
         self._gl.make_current()
         self._cam.fixedcamid = camera
         mujoco.mjv_updateScene(self.model, data, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        if self.mode == "fast":  # headlight + key light only: each light costs ~0.15 ms per frame in llvmpipe
+            self._scene.nlight = min(self._scene.nlight, FAST_LIGHTS)
         frame = Frame()
         if rgb or depth:
             mujoco.mjr_render(self._rect, self._scene, self._ctx)
@@ -172,3 +180,11 @@ class Renderer:
     def __del__(self) -> None:
         with contextlib.suppress(Exception):  # interpreter shutdown: GL may already be gone
             self.close()
+
+
+@atexit.register
+def _close_all() -> None:
+    """Free every GL context before interpreter teardown (OSMesa's own finaliser fails noisily then)."""
+    for renderer in list(_LIVE):
+        with contextlib.suppress(Exception):
+            renderer.close()
