@@ -41,6 +41,8 @@ class EventContext:
     rng: np.random.Generator
     scale: float = 1.0
     nominal: dict[str, np.ndarray] = field(default_factory=dict)
+    cache: dict[str, np.ndarray] = field(default_factory=dict)
+    """Per-episode scratch space of terms (cleared at every reset)."""
 
     def restore(self, key: str, array: np.ndarray) -> np.ndarray:
         """Reset ``array`` (a model field) to its saved nominal value, saving it the first time."""
@@ -160,9 +162,19 @@ def camera_intrinsics(ctx: EventContext, p: Mapping[str, Any]) -> None:
 
 # ------------------------------------------------------------------ observation terms
 def rgb_noise(ctx: EventContext, p: Mapping[str, Any], image: np.ndarray) -> np.ndarray:
-    """Additive Gaussian pixel noise (std in uint8 levels)."""
-    noise = ctx.rng.standard_normal(image.shape, dtype=np.float32) * np.float32(p["std"] * ctx.scale)
-    return np.clip(np.rint(image + noise), 0, 255).astype(np.uint8)
+    """Additive Gaussian pixel noise (std in uint8 levels).
+
+    Drawing 12k normals per frame costs as much as a third of the render, so each episode draws a bank of
+    ``bank`` noise frames at its first observation and every frame adds one picked at random.
+    """
+    key = f"rgb_noise{image.shape}"
+    bank = ctx.cache.get(key)
+    if bank is None:
+        std = p["std"] * ctx.scale
+        bank = np.rint(ctx.rng.standard_normal((p.get("bank", 16), *image.shape), dtype=np.float32) * std)
+        bank = ctx.cache[key] = bank.astype(np.int16)
+    noisy = image.astype(np.int16) + bank[ctx.rng.integers(len(bank))]
+    return np.clip(noisy, 0, 255).astype(np.uint8)
 
 
 def depth_noise(ctx: EventContext, p: Mapping[str, Any], depth: np.ndarray) -> np.ndarray:
@@ -217,6 +229,7 @@ class EventManager:
     def reset(self, rng: np.random.Generator, seeded: bool = False) -> None:
         """Re-seed from the env's generator; startup terms on the first or a seeded reset; then reset terms."""
         self.ctx.rng = np.random.default_rng(rng.integers(2**63))
+        self.ctx.cache.clear()
         self.ctx.sim.data.xfrc_applied[:] = 0.0
         if seeded or not self._started:
             self._run("startup")
