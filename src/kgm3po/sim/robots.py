@@ -81,18 +81,24 @@ def _add_fast_proxies(spec: mujoco.MjSpec) -> None:
             continue
         geom.group = HIDDEN_COLLISION_GROUP
         shape = mujoco.mjtGeom.mjGEOM_CYLINDER if "base" in geom.meshname else mujoco.mjtGeom.mjGEOM_BOX
-        geom.parent.add_geom(
-            type=shape,
-            meshname=geom.meshname,
-            pos=geom.pos,
-            quat=geom.quat,
-            contype=0,
-            conaffinity=0,
-            group=PROXY_GROUP,
-            rgba=[0.16, 0.16, 0.17, 1.0],
-            mass=0.0,
-            density=0.0,
-        )
+        _add_proxy(geom, shape, (0.16, 0.16, 0.17, 1.0))
+
+
+def _add_proxy(like: mujoco.MjsGeom, shape: mujoco.mjtGeom, rgba: tuple[float, ...]) -> None:
+    """A massless, non-colliding geom drawn only in fast mode, posed (and, for primitives, fitted) like
+    the mesh geom ``like``."""
+    like.parent.add_geom(
+        type=shape,
+        meshname=like.meshname,
+        pos=like.pos,
+        quat=like.quat,
+        contype=0,
+        conaffinity=0,
+        group=PROXY_GROUP,
+        rgba=list(rgba),
+        mass=0.0,
+        density=0.0,
+    )
 
 
 def _enable_gravcomp(spec: mujoco.MjSpec) -> None:
@@ -151,18 +157,7 @@ def franka_spec() -> tuple[mujoco.MjSpec, RobotInfo]:
             if geom.group == COLLISION_GROUP:
                 geom.group = HIDDEN_COLLISION_GROUP
             elif geom.type == mujoco.mjtGeom.mjGEOM_MESH:
-                spec.body(finger).add_geom(
-                    type=geom.type,
-                    meshname=geom.meshname,
-                    pos=geom.pos,
-                    quat=geom.quat,
-                    contype=0,
-                    conaffinity=0,
-                    group=PROXY_GROUP,
-                    rgba=[0.5, 0.6, 0.7, 1.0],
-                    mass=0.0,
-                    density=0.0,
-                )
+                _add_proxy(geom, mujoco.mjtGeom.mjGEOM_MESH, (0.5, 0.6, 0.7, 1.0))
     link7 = spec.body("panda0_link7")
     # Between the finger pads, 1.5 cm short of the fingertips; rotated like the hand so y is the slide axis.
     link7.add_site(name="tcp", pos=[0, 0, 0.2454], quat=[0.92388, 0, 0, -0.382683], size=[0.005] * 3, group=5)

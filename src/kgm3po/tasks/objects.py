@@ -42,15 +42,21 @@ def add_bin(builder: SceneBuilder, name: str, spec: BinSpec, rgba=(0.25, 0.45, 0
 @dataclass(frozen=True)
 class CabinetSpec:
     depth: float = 0.24
+    """Outer size along the drawer axis (m)."""
     width: float = 0.30
+    """Outer width (m)."""
     height: float = 0.16
+    """Outer height (m); low enough for the hand to pass over it."""
     panel: float = 0.01
+    """Panel thickness (m)."""
     travel: float = 0.16
     """Drawer range (m)."""
     handle_standoff: float = 0.055
-    """Distance of the vertical bar handle in front of the drawer front (m)."""
+    """Distance of the vertical bar handle in front of the drawer front (m): room for the hand."""
     handle_half_length: float = 0.04
+    """Half length of the bar (m)."""
     handle_radius: float = 0.008
+    """Half thickness of the square bar (m)."""
 
 
 def add_cabinet(builder: SceneBuilder, spec: CabinetSpec) -> None:
@@ -103,10 +109,15 @@ def add_cabinet(builder: SceneBuilder, spec: CabinetSpec) -> None:
 @dataclass(frozen=True)
 class CoverSpec:
     bottom_radius: float = 0.055
+    """Radius of the cone's rim on the table (m)."""
     top_radius: float = 0.025
+    """Radius at the top (m)."""
     height: float = 0.08
+    """Height of the cone (m), without the knob."""
     panels: int = 8
+    """Number of tilted panels the shell is made of."""
     thickness: float = 0.003
+    """Half thickness of a panel (m)."""
     knob_half: float = 0.012
     """Half width of the square knob on top, the part the gripper takes."""
 

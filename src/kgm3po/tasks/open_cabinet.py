@@ -30,10 +30,15 @@ class OpenCabinetConfig(TaskConfig):
     open_fraction: float = 0.75
     """Fraction of the drawer's range that counts as open."""
     x_range: tuple[float, float] = (0.60, 0.68)
+    """Cabinet centre x (m, robot base frame), ``train``."""
     y_range: tuple[float, float] = (-0.10, 0.10)
+    """Cabinet centre y (m), both splits."""
     yaw_range: tuple[float, float] = (-0.3, 0.3)
+    """Cabinet yaw (rad), ``train``."""
     novel_x_range: tuple[float, float] = (0.56, 0.60)
+    """Cabinet centre x (m), ``novel``."""
     novel_yaw_abs: tuple[float, float] = (0.3, 0.45)
+    """|yaw| (rad), ``novel``; the sign is drawn."""
 
 
 class OpenCabinet(Task):
