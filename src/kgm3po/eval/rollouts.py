@@ -84,7 +84,7 @@ def run_episodes(
         returns.append(total)
         successes.append(bool(info["success"]))
         lengths.append(steps)
-        bar.set_postfix(success=f"{np.mean(successes):.2f}")
+        bar.set_postfix(success=f"{np.mean(successes):.2f}", refresh=False)
     if own:
         env.close()
     return RolloutSummary(
