@@ -62,3 +62,12 @@ def test_calibrate_command_writes_a_versioned_file(tmp_path):
     assert data["format_version"] == 1
     assert set(data["envs"]) == {"kgm3po/PickCube-Franka-v0", "kgm3po/OpenCabinet-Franka-v0"}
     assert load_calibration(out)["kgm3po/PickCube-Franka-v0"]["episodes"] == 3
+
+
+def test_partial_calibration_keeps_the_other_envs(tmp_path):
+    from kgm3po.eval.calibration import merge_calibration
+
+    out = tmp_path / "cal.json"
+    out.write_text(json.dumps({"format_version": 1, "envs": {"kgm3po/A-v0": {"R_rand": 0, "R_exp": 1}}}))
+    merged = merge_calibration(out, {"format_version": 1, "envs": {"kgm3po/B-v0": {"R_rand": 0, "R_exp": 2}}})
+    assert set(merged["envs"]) == {"kgm3po/A-v0", "kgm3po/B-v0"}

@@ -86,3 +86,15 @@ def test_depth_noise_term():
     depth = np.full((8, 8), 0.5, np.float32)
     noisy = env.events.observe("depth", depth)
     assert noisy.dtype == np.float32 and 0.0005 < np.std(noisy - depth) < 0.02
+
+
+def test_tasks_configure_their_own_terms():
+    env = make_env("open-cabinet", "franka", obs_mode="state")
+    names = {t.name for t in env.events.terms}
+    assert "push" not in names and "drawer_slide" in names
+    dof = env.sim.model.jnt_dofadr[env.sim.model.joint("drawer_slide").id]
+    draws = set()
+    for seed in range(5):
+        env.reset(seed=seed)
+        draws.add(round(float(env.sim.model.dof_damping[dof]), 6))
+    assert len(draws) == 5 and all(4.0 * 0.7 - 1e-9 <= d <= 4.0 * 1.3 + 1e-9 for d in draws)

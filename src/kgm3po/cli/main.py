@@ -199,10 +199,11 @@ def _cmd_demo(args: argparse.Namespace) -> None:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> None:
-    from kgm3po.eval.calibration import calibrate, shipped_path, write_calibration
+    from kgm3po.eval.calibration import calibrate, merge_calibration, shipped_path, write_calibration
 
     data = calibrate(args.episodes, seed=args.seed, tasks=args.tasks, robots=args.robots)
-    path = write_calibration(data, args.out or shipped_path())
+    path = args.out or shipped_path()
+    path = write_calibration(merge_calibration(path, data), path)
     for eid, row in data["envs"].items():
         print(
             f"{eid:34s} R_rand {row['R_rand']:7.2f}  R_exp {row['R_exp']:7.2f}  "

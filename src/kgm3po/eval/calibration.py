@@ -73,9 +73,22 @@ def calibrate(
         "format_version": FORMAT_VERSION,
         "created": time.strftime("%Y-%m-%d"),
         "wall_s": round(time.perf_counter() - t0, 1),
-        "protocol": f"{episodes} episodes per policy, randomisation 'default', seeds {seed}..{seed + episodes - 1}",
+        "protocol": f"{episodes} episodes per policy, randomisation 'default', seeds {seed}..{seed + episodes - 1}"
+        " (each env row records its own episodes and seed)",
         "envs": dict(sorted(envs.items())),
     }
+
+
+def merge_calibration(path: Path, data: dict) -> dict:
+    """``data`` with the envs it did not measure carried over from the file at ``path`` (if any), so a
+    partial run (``--tasks`` / ``--robots``) updates those envs without dropping the others."""
+    if not Path(path).is_file():
+        return data
+    old = json.loads(Path(path).read_text())
+    if old.get("format_version") != FORMAT_VERSION:
+        return data
+    envs = {**old.get("envs", {}), **data["envs"]}
+    return {**data, "envs": dict(sorted(envs.items()))}
 
 
 def write_calibration(data: dict, path: Path) -> Path:

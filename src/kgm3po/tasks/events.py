@@ -106,6 +106,17 @@ def object_friction(ctx: EventContext, p: Mapping[str, Any]) -> None:
         m.geom_friction[g, 0] = friction[g, 0] * float(ctx.factor(p["spread"]))
 
 
+def joint_damping(ctx: EventContext, p: Mapping[str, Any]) -> None:
+    """Scale the damping and friction loss of the named task joints (e.g. a drawer slide)."""
+    m = ctx.sim.model
+    damping = ctx.restore("dof_damping", m.dof_damping)
+    frictionloss = ctx.restore("dof_frictionloss", m.dof_frictionloss)
+    for name in p["joints"]:
+        dof = m.jnt_dofadr[m.joint(name).id]
+        m.dof_damping[dof] = damping[dof] * float(ctx.factor(p["spread"]))
+        m.dof_frictionloss[dof] = frictionloss[dof] * float(ctx.factor(p["spread"]))
+
+
 def push(ctx: EventContext, p: Mapping[str, Any]) -> None:
     """With probability ``prob``, push a random free object horizontally for one control step."""
     d = ctx.sim.data

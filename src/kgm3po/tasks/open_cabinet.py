@@ -5,7 +5,9 @@ Task:
     vertical bar handle. Grasp the handle and pull the drawer open.
 Randomisation:
     Cabinet x in [0.60, 0.68] m, y in [-0.10, 0.10] m, yaw in [-0.3, 0.3] rad; drawer starts closed; the
-    goal template. ``novel``: yaw in +-[0.3, 0.45] rad and x in [0.56, 0.60] m (never drawn in ``train``).
+    goal template. Domain randomisation: the default terms without pushes, plus the drawer slide's damping
+    and friction loss x U[0.7, 1.3]. ``novel``: yaw in +-[0.3, 0.45] rad and x in [0.56, 0.60] m (never
+    drawn in ``train``).
 Success:
     The drawer is open at least ``open_fraction`` (75 %) of its range. Failure: none (the cabinet is
     fixed). Horizon 24. The arm touching the cabinet body counts as a collision.
@@ -20,6 +22,7 @@ import numpy as np
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.scene import SceneBuilder
 from kgm3po.tasks.base import Expert, ScriptedExpert, Task, TaskConfig
+from kgm3po.tasks.events import EventTerm, joint_damping, preset_terms
 from kgm3po.tasks.objects import CabinetSpec, add_cabinet, set_fixture_pose
 from kgm3po.tasks.rewards import RewardTerm, default_terms
 from kgm3po.tasks.skills import CLOSED, Offset, body_yaw, grasp
@@ -117,6 +120,13 @@ class OpenCabinet(Task):
                 [sim.data.qpos[self.slide_qadr]],
             ]
         )
+
+    def event_terms(self, preset: str) -> list[EventTerm]:
+        """The default set without pushes (nothing here is free), plus a stiffer or looser drawer slide."""
+        terms = [t for t in preset_terms(preset) if t.name != "push"]
+        if preset != "none":
+            terms.append(EventTerm("drawer_slide", joint_damping, "reset", {"joints": ["drawer_slide"], "spread": 0.3}))
+        return terms
 
     def expert(self) -> Expert:
         def plan(sim: MujocoBackend):
