@@ -51,3 +51,13 @@ def test_bad_actions_are_rejected():
     _obs, r, *_ = venv.step(np.zeros((2, 7)))
     assert r.shape == (2,)
     venv.close()
+
+
+def test_dead_worker_is_reported():
+    venv = make_vector_env("pick-cube", "franka", num_envs=2, num_workers=2, obs_mode="state")
+    venv.reset(seed=0)
+    venv._procs[1].kill()
+    venv._procs[1].join()
+    with pytest.raises(RuntimeError, match="env worker 1 died"):
+        venv.step(np.zeros((2, 7)))
+    venv.close()

@@ -9,7 +9,9 @@ Autoreset is Gymnasium's ``SAME_STEP`` mode: when an episode ends, the returned 
 the first one of the next episode, and ``infos["final_obs"]`` / ``infos["final_info"]`` (masked by
 ``infos["_final_obs"]``) hold the last observation and info of the finished one. ``reset(seed=s)``
 seeds env i with ``s + i``; later episodes continue each env's own generator, so a seed fixes the whole
-batch of trajectories bit for bit, whatever the number of workers.
+batch of trajectories bit for bit, whatever the number of workers. An error raised by an env (a bad
+action) is re-raised here with its type and message; reset before stepping on. A worker that dies is
+reported as a ``RuntimeError``.
 """
 
 from __future__ import annotations
@@ -168,8 +170,11 @@ class BatchedVectorEnv(VectorEnv):
     # ------------------------------------------------------------------ plumbing
     def _gather(self) -> list[Any]:
         results, error = [], None
-        for pipe in self._pipes:
-            status, payload = pipe.recv()
+        for i, pipe in enumerate(self._pipes):
+            try:
+                status, payload = pipe.recv()
+            except (EOFError, ConnectionResetError):
+                raise self._died(i) from None
             if status == "error" and error is None:
                 error = payload
             results.append(payload)
@@ -178,11 +183,20 @@ class BatchedVectorEnv(VectorEnv):
             raise _ERRORS.get(name, RuntimeError)(msg if name in _ERRORS else f"{name} in env worker: {msg}\n{tb}")
         return results
 
+    def _died(self, i: int) -> RuntimeError:
+        self._procs[i].join(timeout=1)
+        return RuntimeError(
+            f"env worker {i} died (exit code {self._procs[i].exitcode}); close this vector env and make a new one"
+        )
+
     def _run(self, cmd: str, payloads: list[tuple]) -> list[Any]:
         if self._local is not None:
             return [getattr(self._local, cmd)(*payloads[0])]
-        for pipe, payload in zip(self._pipes, payloads, strict=True):
-            pipe.send((cmd, payload))
+        for i, (pipe, payload) in enumerate(zip(self._pipes, payloads, strict=True)):
+            try:
+                pipe.send((cmd, payload))
+            except (BrokenPipeError, ConnectionResetError):
+                raise self._died(i) from None
         return self._gather()
 
     def _combine_infos(self, per_worker: list[list[dict]]) -> dict[str, Any]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
 import mujoco
@@ -33,7 +33,6 @@ class TaskConfig:
     """``train`` or ``novel`` (held-out colours, sizes and layouts)."""
     reward_terms: list[RewardTerm] | None = None
     """Override the task's default reward terms (None: the task's defaults)."""
-    extra: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
@@ -102,16 +101,14 @@ class Task(ABC):
     def __init__(self, config: TaskConfig | None = None) -> None:
         self.config = config or self.config_cls()
         self.goal = ""
-        self.sim: MujocoBackend | None = None
 
     # ---------------------------------------------------------------- construction
     @abstractmethod
     def build(self, builder: SceneBuilder) -> None:
         """Add this task's objects to the scene."""
 
-    def bind(self, sim: MujocoBackend) -> None:
-        """Called once the scene is compiled; cache ids here."""
-        self.sim = sim
+    def bind(self, sim: MujocoBackend) -> None:  # noqa: B027 - optional hook
+        """Called once the scene is compiled; cache ids here (tasks get ``sim`` in every call, never keep it)."""
 
     @abstractmethod
     def default_reward_terms(self) -> list[RewardTerm]: ...
