@@ -66,12 +66,6 @@ class MujocoBackend:
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
         return self.controller.tcp_pose(self.data)
 
-    def body_pos(self, body: int) -> np.ndarray:
-        return self.data.xpos[body].copy()
-
-    def body_quat(self, body: int) -> np.ndarray:
-        return self.data.xquat[body].copy()
-
     def arm_qpos(self) -> np.ndarray:
         return self.data.qpos[self.arm_qadr].copy()
 

@@ -88,7 +88,7 @@ class DiffIKController:
     def command(self, data: mujoco.MjData, action: np.ndarray) -> np.ndarray:
         """Move the commanded pose by ``action``, solve IK, write and return ``data.ctrl``."""
         cfg = self.config
-        pos, _ = self.tcp_pose(data)
+        pos = data.site_xpos[self.site]
         target = self.target_pos + action[:3] * cfg.max_pos_step
         lead = target - pos
         dist = np.linalg.norm(lead)

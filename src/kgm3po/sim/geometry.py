@@ -51,6 +51,12 @@ def yaw_quat(yaw: float) -> np.ndarray:
     return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
 
 
+def quat_yaw(quat: np.ndarray) -> float:
+    """Heading of a frame's x axis in the world xy plane (inverse of ``yaw_quat`` for upright frames)."""
+    w, x, y, z = quat
+    return float(np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z)))
+
+
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -> np.ndarray:
     """Quaternion of a MuJoCo camera frame at ``eye`` looking at ``target`` (camera looks along -z, y up)."""
     up = np.array([0.0, 0.0, 1.0]) if up is None else up

@@ -107,7 +107,6 @@ class SceneBuilder:
         self.spec.stat.extent = 1.0
         self._instances: list[str] = ["table", "robot"]
         self._obstacles: list[str] = ["table"]
-        self._object_bodies: list[str] = []
         self._add_environment()
         for geom in robot_mj.geoms:
             if geom.contype or geom.conaffinity:
@@ -255,15 +254,10 @@ class SceneBuilder:
         self.add_geom(body, name, "box", half_size, rgba, mass=mass if free else 0.0, friction=friction)
         return body
 
-    def register_body(self, name: str, obstacle: bool = False) -> None:
-        """Register a body a task built itself (e.g. a cabinet) so its geoms get an instance id."""
-        self._register(name, obstacle)
-
     def _register(self, name: str, obstacle: bool) -> None:
         if name in self._instances:
             raise ValueError(f"duplicate scene object {name!r}")
         self._instances.append(name)
-        self._object_bodies.append(name)
         if obstacle:
             self._obstacles.append(name)
 
@@ -291,7 +285,7 @@ class SceneBuilder:
             home_qpos=model.qpos0.copy(),
             obstacle_geoms=np.flatnonzero(np.isin(geom_instance, obstacle_ids)),
             robot_geoms=np.flatnonzero(geom_instance == 1),
-            object_bodies={n: model.body(n).id for n in self._object_bodies},
+            object_bodies={n: model.body(n).id for n in self._instances[2:]},  # after table and robot
         )
         from kgm3po.sim.controller import solve_home_qpos  # controller needs a compiled scene
 

@@ -56,17 +56,20 @@ class BinMixin:
         """Where the TCP releases the cube: over the bin centre, the cube's bottom ``above`` over the rim."""
         return self.bin_centre(sim) + np.array([0.0, 0.0, self.bin_spec.wall_height + cube_half + above])
 
-    def bin_quantities(
-        self, pos: np.ndarray, cube_half: float, grasped: bool, tol: float, sim: MujocoBackend
-    ) -> dict[str, float]:
-        centre = self.bin_centre(sim)
-        over = bool(np.all(np.abs(pos[:2] - centre[:2]) <= self.bin_spec.inner_half))
-        low = pos[2] - cube_half <= self.bin_spec.wall_height + tol
-        return {
-            "over_bin": float(over),
-            "in_bin": float(over and low and not grasped),
-            "target_to_bin": float(np.linalg.norm(pos - self.drop_point(sim, cube_half))),
-        }
+    def place_quantities(self, sim: MujocoBackend, q: dict[str, float]) -> dict[str, float]:
+        """Add the place stage to a cube task's quantities ``q``: ``over_bin`` (held above the footprint),
+        ``in_bin`` (inside, below rim + tolerance, released), ``target_to_bin`` and its staged potential
+        ``place_potential`` (reach the cube, then bring it to the drop point)."""
+        half, grasped = self.config.half, bool(q["grasped"])
+        pos = self.target_pos(sim)
+        drop = self.drop_point(sim, half)
+        over = bool(np.all(np.abs(pos[:2] - drop[:2]) <= self.bin_spec.inner_half))
+        low = pos[2] - half <= self.bin_spec.wall_height + self.config.rim_tolerance
+        q["over_bin"] = float(over and grasped)
+        q["in_bin"] = float(over and low and not grasped)
+        q["target_to_bin"] = float(np.linalg.norm(pos - drop))
+        q["place_potential"] = -q["tcp_to_target"] - (q["target_to_bin"] if grasped or q["in_bin"] else 0.4)
+        return q
 
 
 class PickPlace(BinMixin, CubeTask):
@@ -99,12 +102,8 @@ class PickPlace(BinMixin, CubeTask):
         self.place_bin(sim, xy[-1])
 
     def evaluate(self, sim: MujocoBackend) -> dict[str, float]:
-        q = self.cube_quantities(sim)
-        grasped = bool(q["grasped"])
-        q.update(self.bin_quantities(self.target_pos(sim), self.config.half, grasped, self.config.rim_tolerance, sim))
-        q["over_bin"] = float(q["over_bin"] and grasped)
-        # staged potential: reach the cube, then bring it to the drop point
-        q["potential"] = -q["tcp_to_target"] - (q["target_to_bin"] if grasped or q["in_bin"] else 0.4)
+        q = self.place_quantities(sim, self.cube_quantities(sim))
+        q["potential"] = q["place_potential"]
         q["success"] = q["in_bin"]
         return q
 

@@ -90,9 +90,7 @@ class POPickPlace(BinMixin, CubeTask):
         cover = sim.data.xpos[self.cover_body]
         moved = float(np.linalg.norm(cover[:2] - self.cover_start[:2]))
         self.cleared = self.cleared or moved >= self.config.clear_distance
-        grasped = bool(q["grasped"])
-        q.update(self.bin_quantities(self.target_pos(sim), self.config.half, grasped, self.config.rim_tolerance, sim))
-        q["over_bin"] = float(q["over_bin"] and grasped)
+        self.place_quantities(sim, q)
         tcp, _ = sim.tcp_pose()
         q["tcp_to_cover"] = float(np.linalg.norm(tcp - self.knob_point(sim)))
         q["cover_moved"] = moved
@@ -100,7 +98,7 @@ class POPickPlace(BinMixin, CubeTask):
         q["cleared"] = float(self.cleared)
         q["failure"] = float(q["failure"] or off_table(cover))
         if self.cleared:
-            q["potential"] = -q["tcp_to_target"] - (q["target_to_bin"] if grasped or q["in_bin"] else 0.4)
+            q["potential"] = q["place_potential"]
         else:  # stage 0 is always below stage 1, so clearing the cover raises the potential
             q["potential"] = -1.0 - q["tcp_to_cover"] - max(0.0, self.config.clear_distance - moved)
         q["success"] = float(self.cleared and q["in_bin"])

@@ -13,18 +13,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kgm3po.sim.backend import MujocoBackend
-from kgm3po.sim.geometry import quat_error, quat_mul, yaw_quat
+from kgm3po.sim.geometry import quat_error, quat_mul, quat_yaw, yaw_quat
 from kgm3po.sim.scene import DOWN_QUAT
 
 PointFn = Callable[[MujocoBackend], np.ndarray]
 YawFn = Callable[[MujocoBackend], float]
 OPEN, CLOSED = -1.0, 1.0
-
-
-def heading(quat: np.ndarray) -> float:
-    """Yaw of a frame's x axis in the world xy plane."""
-    w, x, y, z = quat
-    return float(np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z)))
 
 
 def symmetric_yaw(object_yaw: float, current_yaw: float, period: float) -> float:
@@ -35,7 +29,7 @@ def symmetric_yaw(object_yaw: float, current_yaw: float, period: float) -> float
 def body_yaw(body: int, period: float = np.pi / 2, offset: float = 0.0) -> YawFn:
     """Grasp heading aligned with a body (a cube: period pi/2), nearest to the current commanded heading."""
     return lambda sim: symmetric_yaw(
-        heading(sim.data.xquat[body]) + offset, heading(sim.controller.target_quat), period
+        quat_yaw(sim.data.xquat[body]) + offset, quat_yaw(sim.controller.target_quat), period
     )
 
 
