@@ -68,6 +68,13 @@ def _task_robot(p: argparse.ArgumentParser, default_task: str | None = "pick-cub
     )
 
 
+def _graph_args(p: argparse.ArgumentParser) -> None:
+    from kgm3po.knowledge import GRAPH_SOURCES, NOISE_PRESETS
+
+    p.add_argument("--source", type=_choice("graph source", list(GRAPH_SOURCES)), default="perception")
+    p.add_argument("--noise", type=_choice("graph noise preset", list(NOISE_PRESETS)), default="clean")
+
+
 def _env_kwargs(args: argparse.Namespace) -> dict:
     return {"randomisation": args.randomisation, "split": args.split}
 
@@ -91,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     bsub = bench.add_subparsers(dest="what", required=True, parser_class=_Parser)
     be = bsub.add_parser("env", help="env-steps per second of the batched vector env")
     _task_robot(be)
-    be.add_argument("--obs", type=_choice("obs mode", ["state", "camera"]), default="camera")
+    be.add_argument("--obs", type=_choice("obs mode", ["state", "camera", "camera+kg"]), default="camera")
     be.add_argument("--num-envs", type=_positive("--num-envs"), default=8)
     be.add_argument("--steps", type=_positive("--steps"), default=200, help="vector steps (each steps every env)")
     be.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core; 0: inline)")
@@ -119,6 +126,20 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", type=Path, default=None, help="output JSON (default: the file shipped in the package)")
     c.add_argument("--tasks", type=_choice("task", list(TASKS)), nargs="+", default=None)
     c.add_argument("--robots", type=_choice("robot", list(ROBOTS)), nargs="+", default=None)
+
+    gr = sub.add_parser("graph", help="record the online scene graph of one expert episode (JSON per step, pictures)")
+    _task_robot(gr)
+    gr.add_argument("--seed", type=int, default=0)
+    gr.add_argument("--steps", type=_positive("--steps"), default=48, help="at most this many steps")
+    gr.add_argument("--out", type=Path, required=True, help="output directory")
+    _graph_args(gr)
+    ge = sub.add_parser("graph-eval", help="scene-graph quality against simulator ground truth")
+    _task_robot(ge)
+    ge.add_argument("--episodes", type=_positive("--episodes"), default=20)
+    ge.add_argument("--seed", type=int, default=0)
+    ge.add_argument("--policy", type=_choice("policy", ["expert", "random"]), default="expert")
+    ge.add_argument("--json", action="store_true")
+    _graph_args(ge)
 
     g = sub.add_parser("embed-goals", help="rebuild the shipped goal-embedding table from every task's templates")
     g.add_argument("--out", type=Path, default=None)
@@ -212,6 +233,33 @@ def _cmd_calibrate(args: argparse.Namespace) -> None:
     print(f"wrote {path}")
 
 
+def _cmd_graph(args: argparse.Namespace) -> None:
+    from kgm3po.eval.graph_quality import record_graph
+
+    kg = {"source": args.source, "noise": args.noise}
+    res = record_graph(args.task, args.robot, args.seed, args.steps, args.out, kg=kg, **_env_kwargs(args))
+    print(
+        f"wrote {res['steps'] + 1} graphs and graph_first.png / graph_last.png to {res['out']} (goal: {res['goal']!r})"
+    )
+
+
+def _cmd_graph_eval(args: argparse.Namespace) -> None:
+    from kgm3po.eval.graph_quality import evaluate_graph
+
+    kg = {"source": args.source, "noise": args.noise}
+    res = evaluate_graph(
+        args.task, args.robot, args.episodes, args.seed, args.policy, kg=kg, progress=not args.json, **_env_kwargs(args)
+    )
+    if args.json:
+        print(json.dumps(res))
+        return
+    print(f"{res['env_id']} ({res['source']}, {res['episodes']} episodes, {res['steps']} steps)")
+    for key in ("centre_err_m", "centre_err_p90_m", "box_iou", "table_centre_err_m", "node_recall", "update_ms"):
+        print(f"  {key}: {res[key]}")
+    for name, row in res["relations"].items():
+        print(f"  {name:12s} precision {row['precision']}  recall {row['recall']}  (support {row['support']})")
+
+
 def _cmd_embed_goals(args: argparse.Namespace) -> None:
     from kgm3po.envs.language import encode_with_model, shipped_table_path, write_table
 
@@ -230,6 +278,8 @@ COMMANDS = {
     "render": _cmd_render,
     "demo": _cmd_demo,
     "embed-goals": _cmd_embed_goals,
+    "graph": _cmd_graph,
+    "graph-eval": _cmd_graph_eval,
 }
 
 

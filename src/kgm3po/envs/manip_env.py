@@ -7,6 +7,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
+from kgm3po.envs.extensions import observation_extension
 from kgm3po.envs.language import EMBED_DIM, embed
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.controller import ControllerConfig
@@ -19,7 +20,7 @@ from kgm3po.tasks.curriculum import preset_terms as curriculum_presets
 from kgm3po.tasks.events import EventManager, EventTerm
 from kgm3po.tasks.rewards import RewardContext, RewardManager
 
-OBS_MODES = ("camera", "state")
+OBS_MODES = ("camera", "state", "camera+kg")
 MAX_ARM_DOF = 7
 PROPRIO_DIM = 2 * MAX_ARM_DOF + 3 + 4 + 1
 """Joint positions and velocities (zero-padded to 7), TCP position and quaternion, gripper opening."""
@@ -36,7 +37,9 @@ class ManipulationEnv(gym.Env):
 
     Observation (``obs_mode="camera"``): ``rgb`` (3, H, W) uint8 wrist image, ``proprio`` (22,) float32,
     ``goal`` (384,) float32 sentence embedding of the goal, ``task_id`` (5,) one-hot. ``obs_mode="state"``
-    replaces ``rgb`` by ``state``, the task's privileged state vector (no rendering).
+    replaces ``rgb`` by ``state``, the task's privileged state vector (no rendering); ``obs_mode="camera+kg"``
+    adds ``graph``, the padded scene-graph tensors of ``kgm3po.knowledge`` (settings in ``kg``: a
+    ``KGConfig`` or a dict such as ``{"source": "ground_truth", "noise": "low"}``).
     Action: (7,) in [-1, 1], see ``kgm3po.sim.controller``. ``info`` has ``success``, ``goal``,
     ``reward_terms`` and ``privileged`` (the task's evaluation quantities).
 
@@ -60,6 +63,7 @@ class ManipulationEnv(gym.Env):
         randomisation: str | list[EventTerm] = "default",
         curriculum: str | list[CurriculumTerm] = "none",
         split: str | None = None,
+        kg: Any = None,
     ) -> None:
         check_choice("robot", robot, list(ROBOTS))
         check_choice("obs mode", obs_mode, OBS_MODES)
@@ -98,7 +102,10 @@ class ManipulationEnv(gym.Env):
         self._task_onehot = np.zeros(len(TASK_ORDER), np.float32)
         self._task_onehot[TASK_ORDER.index(self.task.task_id)] = 1.0
         spaces: dict[str, gym.Space] = {}
-        if obs_mode == "camera":
+        if kg is not None and obs_mode != "camera+kg":
+            raise ValueError(f"graph settings (kg=...) need obs_mode='camera+kg', not {obs_mode!r}")
+        self.kg = observation_extension("kg")(self, kg) if obs_mode == "camera+kg" else None
+        if obs_mode in ("camera", "camera+kg"):
             spaces["rgb"] = gym.spaces.Box(0, 255, (3, image_size, image_size), np.uint8)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (7,), np.float32)
         spaces["proprio"] = gym.spaces.Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float32)
@@ -112,6 +119,8 @@ class ManipulationEnv(gym.Env):
             self.task.reset(self.sim, np.random.default_rng(0))
             n = self.task.privileged_state(self.sim).shape[0]
             spaces["state"] = gym.spaces.Box(-np.inf, np.inf, (n,), np.float32)
+        if self.kg is not None:
+            spaces["graph"] = self.kg.space
         self.observation_space = gym.spaces.Dict(spaces)
 
     # ------------------------------------------------------------------ gym API
@@ -124,7 +133,7 @@ class ManipulationEnv(gym.Env):
         self._steps = 0
         self._goal_vec = embed(self.task.goal).astype(np.float32)
         self._eval = self.task.evaluate(self.sim)
-        return self._observation(), self._info({})
+        return self._observation(reset=True), self._info({})
 
     def step(self, action):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -170,9 +179,17 @@ class ManipulationEnv(gym.Env):
         out[-1] = self.sim.gripper_opening()
         return out
 
-    def _observation(self) -> dict[str, np.ndarray]:
-        obs: dict[str, np.ndarray] = {}
-        if self.obs_mode == "camera":
+    def _observation(self, reset: bool = False) -> dict[str, Any]:
+        obs: dict[str, Any] = {}
+        if self.kg is not None:  # one render: RGB for the policy, depth + masks for the graph
+            frame = self.sim.render(self._wrist, mode=self.render_quality, depth=True, segmentation="objects")
+            frame.depth = self.events.observe("depth", frame.depth)
+            if reset:
+                self.kg.reset(frame, self.np_random)
+            else:
+                self.kg.step(frame)
+            obs["rgb"] = np.ascontiguousarray(self.events.observe("rgb", frame.rgb).transpose(2, 0, 1))
+        elif self.obs_mode == "camera":
             rgb = self.events.observe("rgb", self.sim.render(self._wrist, mode=self.render_quality).rgb)
             obs["rgb"] = np.ascontiguousarray(rgb.transpose(2, 0, 1))
         else:
@@ -180,6 +197,8 @@ class ManipulationEnv(gym.Env):
         obs["proprio"] = self._proprio()
         obs["goal"] = self._goal_vec.copy()
         obs["task_id"] = self._task_onehot.copy()
+        if self.kg is not None:
+            obs["graph"] = self.kg.observation()
         return obs
 
     def _info(self, terms: dict[str, float]) -> dict[str, Any]:

@@ -113,7 +113,9 @@ class MujocoBackend:
     def renderer(self, width: int, height: int, mode: str) -> Renderer:
         key = (width, height, mode)
         if key not in self._renderers:
-            self._renderers[key] = Renderer(self.model, width, height, mode, self.scene.geom_instance)
+            self._renderers[key] = Renderer(
+                self.model, width, height, mode, self.scene.geom_instance, self.scene.instance_id("robot")
+            )
         return self._renderers[key]
 
     def render(
@@ -124,7 +126,7 @@ class MujocoBackend:
         mode: str = "fast",
         rgb: bool = True,
         depth: bool = False,
-        segmentation: bool = False,
+        segmentation: bool | str = False,
     ) -> Frame:
         cam_cfg = self.scene.config.camera
         cam = self.model.camera(camera).id if isinstance(camera, str) else camera

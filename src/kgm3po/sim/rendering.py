@@ -10,6 +10,11 @@ Render modes: ``fast`` draws collision / proxy geometry (geom groups 0, 1, 3, 4)
 headlight and the key light) and no shadows, reflections or skybox — the training mode; ``full`` draws
 the visual meshes (groups 0-2) with every light and shadows — for videos and figures. Neither
 multisamples (MSAA would blend depth and ids at edges).
+
+Segmentation costs a second pass. ``segmentation="objects"`` makes it cheap: the second pass draws only the
+scene objects (geom group 0, a handful of boxes) and every pixel where the first pass saw something nearer
+(the robot) gets the ``occluder`` instance id — the same image as the full pass except for ties at
+robot/object contact edges, at a fraction of the cost (llvmpipe pays ~10-30 us per drawn geom at 64x64).
 """
 
 from __future__ import annotations
@@ -28,6 +33,9 @@ _LIVE: weakref.WeakSet[Renderer] = weakref.WeakSet()
 RENDER_MODES = ("fast", "full")
 FAST_LIGHTS = 2
 _FLIP_YZ = np.diag([1.0, -1.0, -1.0])
+SEGMENTATION_MODES = ("full", "objects")
+OBJECT_GROUPS = (1, 0, 0, 0, 0, 0)
+_OCCLUSION_EPS = 1e-7
 
 
 @dataclass
@@ -79,11 +87,14 @@ class Renderer:
         height: int,
         mode: str = "fast",
         geom_instance: np.ndarray | None = None,
+        occluder: int = -1,
     ) -> None:
         if mode not in RENDER_MODES:
             raise ValueError(f"unknown render mode {mode!r}; valid modes: {', '.join(RENDER_MODES)}")
         self.model, self.width, self.height, self.mode = model, width, height, mode
         self.geom_instance = geom_instance
+        self.occluder = occluder
+        """Instance id given to pixels where a non-object geom (the robot) hides the objects."""
         self._gl = gl_context(width, height)
         _LIVE.add(self)
         vis = model.vis
@@ -106,6 +117,12 @@ class Renderer:
         groups = (1, 1, 0, 1, 1, 0) if mode == "fast" else (1, 1, 1, 0, 0, 0)
         self._opt.geomgroup[:] = groups
         self._opt.sitegroup[:] = 0  # sites are markers for code, not scenery
+        self._seg_opt = mujoco.MjvOption()
+        self._seg_opt.geomgroup[:] = OBJECT_GROUPS
+        self._seg_opt.sitegroup[:] = 0
+        self._seg_zbuf = np.empty((height, width), np.float32)
+        self._lut_key: tuple | None = None
+        self._lut = np.zeros(1, np.int32)
         flags = self._scene.flags
         fast = mode == "fast"
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = not fast
@@ -122,24 +139,36 @@ class Renderer:
         self._far = np.float64(np.float32(model.vis.map.zfar * extent))
 
     def render(
-        self, data: mujoco.MjData, camera: int, rgb: bool = True, depth: bool = False, segmentation: bool = False
+        self,
+        data: mujoco.MjData,
+        camera: int,
+        rgb: bool = True,
+        depth: bool = False,
+        segmentation: bool | str = False,
     ) -> Frame:
-        """Render one camera; RGB and depth share one pass, segmentation takes a second."""
+        """Render one camera; RGB and depth share one pass, segmentation (``True``/``"full"`` or
+        ``"objects"``, see the module docstring) takes a second."""
+        seg_mode = "full" if segmentation is True else segmentation or None
+        if seg_mode is not None and seg_mode not in SEGMENTATION_MODES:
+            raise ValueError(f"unknown segmentation mode {seg_mode!r}; valid: {', '.join(SEGMENTATION_MODES)}")
         self._gl.make_current()
         self._cam.fixedcamid = camera
         mujoco.mjv_updateScene(self.model, data, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         if self.mode == "fast":  # headlight + key light only: each light costs ~0.15 ms per frame in llvmpipe
             self._scene.nlight = min(self._scene.nlight, FAST_LIGHTS)
         frame = Frame()
-        if rgb or depth:
+        need_z = depth or seg_mode == "objects"
+        if rgb or need_z:
             mujoco.mjr_render(self._rect, self._scene, self._ctx)
-            mujoco.mjr_readPixels(self._rgb if rgb else None, self._zbuf if depth else None, self._rect, self._ctx)
+            mujoco.mjr_readPixels(self._rgb if rgb else None, self._zbuf if need_z else None, self._rect, self._ctx)
             if rgb:
                 frame.rgb = self._rgb[::-1].copy()
             if depth:
                 frame.depth = self._metric_depth(self._zbuf[::-1])
-        if segmentation:
+        if seg_mode == "full":
             frame.segmentation = self._segment()
+        elif seg_mode == "objects":
+            frame.segmentation = self._segment_objects(data)
         return frame
 
     def _metric_depth(self, zbuf: np.ndarray) -> np.ndarray:
@@ -148,24 +177,49 @@ class Renderer:
         n, f = self._near, self._far
         return (n * f / (n + zbuf.astype(np.float64) * (f - n))).astype(np.float32)
 
-    def _segment(self) -> np.ndarray:
+    def _segment(self, zbuf: np.ndarray | None = None) -> np.ndarray:
+        """Second pass in segmentation colours over the current scene; ids decoded through a lookup table."""
         flags = self._scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
         flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
         try:
             mujoco.mjr_render(self._rect, self._scene, self._ctx)
-            mujoco.mjr_readPixels(self._rgb, None, self._rect, self._ctx)
+            mujoco.mjr_readPixels(self._rgb, zbuf, self._rect, self._ctx)
         finally:
             flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = False
             flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = False
-        ids = self._rgb[::-1].astype(np.int32)
-        segid = ids[..., 0] + (ids[..., 1] << 8) + (ids[..., 2] << 16)
-        lut = np.full(self._scene.ngeom + 1, -1, dtype=np.int32)
-        for i in range(self._scene.ngeom):
-            g = self._scene.geoms[i]
-            if g.objtype == mujoco.mjtObj.mjOBJ_GEOM and g.segid >= 0:
-                lut[g.segid + 1] = self.geom_instance[g.objid] if self.geom_instance is not None else g.objid
-        return lut[np.clip(segid, 0, self._scene.ngeom)]
+        ids = self._rgb[::-1]
+        if self._scene.ngeom < 255:  # ids fit the red channel: one table lookup on the uint8 image
+            return self._segment_lut(256)[ids[..., 0]]
+        segid = ids[..., 0] + (ids[..., 1].astype(np.int32) << 8) + (ids[..., 2].astype(np.int32) << 16)
+        return self._segment_lut(self._scene.ngeom + 1)[np.clip(segid, 0, self._scene.ngeom)]
+
+    def _segment_lut(self, size: int) -> np.ndarray:
+        """segid + 1 -> instance id; rebuilt only when the drawn geom list changes (it is fixed per model and
+        option set, so in practice once per pass kind)."""
+        scn = self._scene
+        n = scn.ngeom
+        key = (size, n, scn.geoms[0].objid, scn.geoms[n - 1].objid) if n else (size, 0)
+        if key != self._lut_key:
+            lut = np.full(max(size, n + 1), -1, dtype=np.int32)
+            for i in range(n):
+                g = scn.geoms[i]
+                if g.objtype == mujoco.mjtObj.mjOBJ_GEOM and g.segid >= 0:
+                    lut[g.segid + 1] = self.geom_instance[g.objid] if self.geom_instance is not None else g.objid
+            self._lut, self._lut_key = lut, key
+        return self._lut
+
+    def _segment_objects(self, data: mujoco.MjData) -> np.ndarray:
+        """Objects-only segmentation pass; pixels where the first pass (``self._zbuf``) saw something nearer
+        than the objects are labelled ``occluder``. The reverse-Z buffer grows towards the camera."""
+        mujoco.mjv_updateScene(
+            self.model, data, self._seg_opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene
+        )
+        seg = self._segment(self._seg_zbuf)
+        # Both passes rasterise the object triangles identically, so an unoccluded object pixel has the same
+        # depth-buffer value in both; anything strictly nearer in the first pass is an occluder.
+        seg[(self._zbuf > self._seg_zbuf + _OCCLUSION_EPS)[::-1]] = self.occluder
+        return seg
 
     def close(self) -> None:
         """Free the GL resources in this renderer's own context (freeing them in whichever context is

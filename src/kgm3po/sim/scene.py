@@ -17,6 +17,7 @@ from kgm3po.sim.robots import ROBOT_PREFIX, RobotInfo, robot_spec
 TABLE_HALF = (0.6, 0.6, 0.02)
 TABLE_CENTRE = (0.35, 0.0, -0.02)
 OBJECT_GROUP = 0
+FULL_ONLY_GROUP = 2
 # Collision bitmasks: scene geoms collide with everything, robot geoms only with scene geoms (no robot
 # self-collision: the IK keeps the arm in its ordinary posture, and skipping those pairs saves ~10 % physics).
 SCENE_CONTYPE, SCENE_CONAFFINITY = 1, 3
@@ -144,7 +145,7 @@ class SceneBuilder:
             size=[3, 3, 0.1],
             pos=[0, 0, -0.76],
             rgba=[0.35, 0.37, 0.4, 1],
-            group=OBJECT_GROUP,
+            group=FULL_ONLY_GROUP,  # a plane costs ~0.15 ms per 64x64 frame in llvmpipe; fast mode skips it
             contype=SCENE_CONTYPE,
             conaffinity=SCENE_CONAFFINITY,
         )

@@ -23,6 +23,30 @@ from kgm3po.tasks.rewards import RewardTerm
 from kgm3po.tasks.skills import Skill
 
 SPLITS = ("train", "novel")
+AFFORDANCES = ("graspable", "openable", "movable", "container")
+"""Affordance flags a scene object can carry (scene-graph node features)."""
+
+
+@dataclass(frozen=True)
+class ObjectInfo:
+    """What a task says about one scene instance: its semantic label and affordances."""
+
+    label: str
+    """Natural-language label, e.g. ``red cube`` (what the graph embeds and goal queries match)."""
+    affordances: frozenset[str] = frozenset()
+    """Subset of ``AFFORDANCES``."""
+
+
+OBJECT_INFO: dict[str, ObjectInfo] = {
+    "table": ObjectInfo("table"),
+    "bin": ObjectInfo("bin", frozenset({"container"})),
+    "wall": ObjectInfo("wall"),
+    "cover": ObjectInfo("cone cover", frozenset({"graspable", "movable", "container"})),
+    "cabinet": ObjectInfo("cabinet", frozenset({"container"})),
+    "drawer": ObjectInfo("drawer", frozenset({"openable", "movable", "container"})),
+    "handle": ObjectInfo("drawer handle", frozenset({"graspable", "movable"})),
+}
+"""Labels and affordances of the shared scene objects, by instance name."""
 
 
 @dataclass
@@ -101,6 +125,8 @@ class Task(ABC):
     def __init__(self, config: TaskConfig | None = None) -> None:
         self.config = config or self.config_cls()
         self.goal = ""
+        self.goal_target = ""
+        """Label of the object the goal is about (set by ``reset``), e.g. ``red cube``; graph queries use it."""
 
     # ---------------------------------------------------------------- construction
     @abstractmethod
@@ -144,6 +170,10 @@ class Task(ABC):
             for b in self.randomised_bodies(sim)
             if m.body_jntnum[b] and m.jnt_type[m.body_jntadr[b]] == mujoco.mjtJoint.mjJNT_FREE
         ]
+
+    def scene_objects(self, sim: MujocoBackend) -> dict[str, ObjectInfo]:
+        """Label and affordances of every scene instance except the robot (labels may change per episode)."""
+        return {name: OBJECT_INFO[name] for name in sim.scene.instances if name != "robot"}
 
     def recoloured_geoms(self, sim: MujocoBackend) -> list[int]:
         """Geoms whose colour ``reset`` sets every episode."""

@@ -9,7 +9,7 @@ import numpy as np
 
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.scene import TABLE_CENTRE, TABLE_HALF, SceneBuilder
-from kgm3po.tasks.base import Task, TaskConfig, sample_layout
+from kgm3po.tasks.base import OBJECT_INFO, ObjectInfo, Task, TaskConfig, sample_layout
 from kgm3po.tasks.palette import ALL_COLOURS, NOVEL_COLOURS, TRAIN_COLOURS
 
 
@@ -106,6 +106,12 @@ class CubeTask(Task):
             self.set_rgba(sim, self.cube_names[i], self.palette()[self.colours[i]])
         template = self.goal_templates[int(rng.integers(len(self.goal_templates)))]
         self.goal = template.format(colour=self.colours[self.target])
+        self.goal_target = f"{self.colours[self.target]} cube"
+
+    def scene_objects(self, sim: MujocoBackend) -> dict[str, ObjectInfo]:
+        cube = frozenset({"graspable", "movable"})
+        labels = {n: ObjectInfo(f"{c} cube", cube) for n, c in zip(self.cube_names, self.colours, strict=True)}
+        return {n: labels.get(n) or OBJECT_INFO[n] for n in sim.scene.instances if n != "robot"}
 
     def default_layout(self, rng: np.random.Generator, extra_radii: list[float]) -> np.ndarray:
         """Target first, then the other cubes, then objects of ``extra_radii``, in the split's region."""

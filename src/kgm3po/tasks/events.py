@@ -189,9 +189,14 @@ def rgb_noise(ctx: EventContext, p: Mapping[str, Any], image: np.ndarray) -> np.
 
 
 def depth_noise(ctx: EventContext, p: Mapping[str, Any], depth: np.ndarray) -> np.ndarray:
-    """Gaussian depth noise: ``std`` metres plus ``relative`` x depth."""
-    std = (p["std"] + p["relative"] * depth) * ctx.scale
-    return (depth + ctx.rng.normal(0.0, 1.0, depth.shape) * std).astype(np.float32)
+    """Gaussian depth noise: ``std`` metres plus ``relative`` x depth (unit normals from a per-episode bank,
+    like ``rgb_noise``)."""
+    key = f"depth_noise{depth.shape}"
+    bank = ctx.cache.get(key)
+    if bank is None:
+        bank = ctx.cache[key] = ctx.rng.standard_normal((p.get("bank", 16), *depth.shape), dtype=np.float32)
+    std = (np.float32(p["std"]) + np.float32(p["relative"]) * depth) * np.float32(ctx.scale)
+    return depth + bank[ctx.rng.integers(len(bank))] * std
 
 
 def default_terms() -> list[EventTerm]:

@@ -88,6 +88,7 @@ class OpenCabinet(Task):
         set_fixture_pose(sim, self.cabinet_body, np.array([x, y, self.spec.height / 2]), self.yaw)
         sim.data.qpos[self.slide_qadr] = 0.0
         self.goal = self.goal_templates[int(rng.integers(len(self.goal_templates)))].format(colour=self.colours[0])
+        self.goal_target = "drawer"
 
     def grasp_point(self, sim: MujocoBackend) -> np.ndarray:
         """Upper part of the bar, where the expert's fingers close."""

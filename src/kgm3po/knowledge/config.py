@@ -1,0 +1,52 @@
+"""Every setting of the knowledge stage in one typed config (thresholds of each part nest inside)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+from kgm3po.knowledge.perception import PerceptionConfig
+from kgm3po.knowledge.relations import RelationConfig
+
+
+@dataclass(frozen=True)
+class KGConfig:
+    """The online scene graph of ``obs_mode="camera+kg"``."""
+
+    source: str = "perception"
+    """Graph source: ``perception`` (RGB-D + masks) or ``ground_truth`` (simulator geometry), or a registered one."""
+    noise: str = "clean"
+    """Node-box noise preset for the ablation: ``clean``, ``low``, ``high``."""
+    embedder: str = "sentence"
+    """Label embedder: ``sentence`` (384-d MiniLM, shipped) or ``clip`` (needs ``embedder_path``)."""
+    embedder_path: str | None = None
+    """Directory of a CLIP model saved with ``save_pretrained`` (only for ``embedder="clip"``)."""
+    n_max: int = 16
+    """Node slots of the padded tensors."""
+    refresh_every: int = 10
+    """Every this many steps the flagged subgraph is refreshed (boxes refit, embeddings, relations)."""
+    seen_scale: int = 50
+    """``steps since seen`` is divided by this and clipped to 1 in the node features."""
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    relations: RelationConfig = field(default_factory=RelationConfig)
+
+    def __post_init__(self) -> None:
+        if self.n_max < 2:
+            raise ValueError(f"n_max must be >= 2 (the end-effector and one object), got {self.n_max}")
+        if self.refresh_every < 1:
+            raise ValueError(f"refresh_every must be >= 1, got {self.refresh_every}")
+
+
+def kg_config(value: KGConfig | dict[str, Any] | None) -> KGConfig:
+    """A ``KGConfig`` from None (defaults), a config, or a dict of top-level field overrides."""
+    if value is None:
+        return KGConfig()
+    if isinstance(value, KGConfig):
+        return value
+    if isinstance(value, dict):
+        names = {f.name for f in fields(KGConfig)}
+        unknown = sorted(set(value) - names)
+        if unknown:
+            raise ValueError(f"unknown graph setting(s) {', '.join(unknown)}; valid: {', '.join(sorted(names))}")
+        return replace(KGConfig(), **value)
+    raise ValueError(f"graph settings must be a KGConfig or a dict, got {type(value).__name__}")

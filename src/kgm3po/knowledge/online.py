@@ -1,0 +1,153 @@
+"""The online scene graph of one env: initial build at reset, per-step updates, periodic refresh, tensors.
+
+Per step: the source updates the objects the wrist camera sees (dynamic objects fully, every step) and the
+end-effector node follows the kinematics. Every ``refresh_every`` steps the flagged subgraph — nodes the
+moved-object detector flagged, new nodes and the end-effector — gets its boxes refit, its label embeddings
+refreshed and its relations recomputed; then the flags clear. Objects out of view keep their last belief.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from kgm3po.knowledge.boxes import Box
+from kgm3po.knowledge.config import KGConfig, kg_config
+from kgm3po.knowledge.embedding import make_embedder
+from kgm3po.knowledge.graph import EE_KEY, EE_LABEL, Node, SceneGraph
+from kgm3po.knowledge.noise import noise_preset
+from kgm3po.knowledge.relations import compute_relations
+from kgm3po.knowledge.sources import make_source
+from kgm3po.knowledge.tensors import GraphTensors, graph_space
+from kgm3po.sim.rendering import Frame
+
+EE_HEIGHT = 0.05
+EE_DEPTH = 0.025
+EE_MAX_SPAN = 0.08
+
+
+class OnlineGraph:
+    """The ``kg`` observation extension of ``ManipulationEnv`` (``obs_mode="camera+kg"``)."""
+
+    needs_wrist_frame = True
+
+    def __init__(self, env: Any, config: KGConfig | dict | None = None) -> None:
+        self.env = env
+        self.cfg = cfg = kg_config(config)
+        self.noise = noise_preset(cfg.noise)
+        kwargs = {"path": cfg.embedder_path} if cfg.embedder_path else {}
+        self.embedder = make_embedder(cfg.embedder, **kwargs)
+        self.source = make_source(cfg.source, env, cfg)
+        self.keys = [EE_KEY] + [n for n in env.sim.scene.instances if n != "robot"]
+        if len(self.keys) > cfg.n_max:
+            raise ValueError(f"the scene has {len(self.keys)} graph nodes but n_max is {cfg.n_max}")
+        self.graph = SceneGraph(cfg.n_max)
+        self.tensors = GraphTensors(cfg.n_max, self.embedder.dim, cfg.seen_scale)
+        self.space = graph_space(cfg.n_max, self.embedder.dim)
+        self.containers = np.zeros(cfg.n_max, bool)
+        self.rng = np.random.default_rng(0)
+        self.objects: dict[str, Any] = {}
+        self.timing = {"update_s": 0.0, "refresh_s": 0.0, "steps": 0}
+        self.last_frame: Frame | None = None
+        """The wrist frame of the latest reset / step (what a reference graph can be fed)."""
+
+    # ---------------------------------------------------------------- lifecycle
+    def reset(self, wrist: Frame, rng: np.random.Generator) -> None:
+        self.last_frame = wrist
+        self.rng = np.random.default_rng(rng.integers(2**63))
+        self.objects = self.env.task.scene_objects(self.env.sim)
+        self.source.bind_objects(self.objects)
+        self.graph = SceneGraph(self.cfg.n_max)
+        beliefs = self.source.reset(wrist)
+        self.graph.nodes[0] = Node(EE_KEY, EE_LABEL, self._ee_box(), embedding=self.embedder.embed_text(EE_LABEL))
+        for slot, key in enumerate(self.keys[1:], start=1):
+            if key in beliefs:
+                self.graph.nodes[slot] = self._new_node(key, beliefs[key])
+        self._sync(beliefs)
+        self._relabel()
+        self._relations(None)
+        self.tensors.write_state(self.graph, self.noise, self.rng)
+
+    def step(self, wrist: Frame) -> None:
+        t0 = time.perf_counter()
+        self.last_frame = wrist
+        g = self.graph
+        g.step += 1
+        refresh = g.step % self.cfg.refresh_every == 0
+        beliefs = self.source.step(wrist, g.step, refresh)
+        new = [s for s, k in enumerate(self.keys) if g.nodes[s] is None and k in beliefs]
+        for slot in new:
+            g.nodes[slot] = self._new_node(self.keys[slot], beliefs[self.keys[slot]])
+        self._sync(beliefs)
+        g.nodes[0].box = self._ee_box()  # type: ignore[union-attr]
+        if new:
+            self._relabel()
+        t1 = time.perf_counter()
+        if refresh or new:
+            self._refresh(new)
+        self.tensors.write_state(g, self.noise, self.rng)
+        t2 = time.perf_counter()
+        self.timing["update_s"] += t1 - t0
+        self.timing["refresh_s"] += t2 - t1
+        self.timing["steps"] += 1
+
+    def observation(self) -> dict[str, np.ndarray]:
+        return self.tensors.observation(self.graph)
+
+    # ---------------------------------------------------------------- internals
+    def _new_node(self, key: str, belief: Any) -> Node:
+        info = self.objects[key]
+        return Node(key, info.label, belief.box, info.affordances, self.embedder.embed_text(info.label))
+
+    def _sync(self, beliefs: dict[str, Any]) -> None:
+        for slot, key in enumerate(self.keys[1:], start=1):
+            node, belief = self.graph.nodes[slot], beliefs.get(key)
+            if node is None or belief is None:
+                continue
+            node.box, node.visible, node.last_seen = belief.box, belief.visible, belief.last_seen
+            node.moved = node.moved or belief.moved
+            belief.moved = False
+
+    def _relabel(self) -> None:
+        for i, node in enumerate(self.graph.nodes):
+            self.containers[i] = node is not None and "container" in node.affordances
+        self.tensors.write_labels(self.graph)
+        self._query_goal()
+
+    def _query_goal(self) -> None:
+        hits = self.graph.find(self.env.task.goal_target) if self.env.task.goal_target else []
+        self.tensors.goal_node[...] = hits[0] if hits else -1
+
+    def _refresh(self, new: list[int]) -> None:
+        g = self.graph
+        flagged = sorted({0, *new, *(i for i in g.present() if g.nodes[i].moved)})  # type: ignore[union-attr]
+        for i in flagged:
+            node = g.nodes[i]
+            node.embedding = self.embedder.embed_text(node.label)  # type: ignore[union-attr]
+        self._relations(np.array(flagged))
+        for i in flagged:
+            g.nodes[i].moved = False  # type: ignore[union-attr]
+
+    def _relations(self, rows: np.ndarray | None) -> None:
+        """Recompute the edges (all, or those touching ``rows``); absent slots get far-away placeholder boxes
+        and their edges are cleared."""
+        g = self.graph
+        far = Box(np.array([1e3, 1e3, 1e3]), np.full(3, 1e-3))
+        boxes = [n.box if n is not None else far for n in g.nodes]
+        compute_relations(boxes, self.containers, self.cfg.relations, self.cfg.n_max, rows=rows, out=g.edges)
+        absent = ~self.tensors.mask
+        g.edges[:, absent, :] = False
+        g.edges[:, :, absent] = False
+
+    def _ee_box(self) -> Box:
+        """The gripper as a box at the TCP: span = finger opening, yaw of the TCP x axis."""
+        sim = self.env.sim
+        site = sim.controller.site
+        xmat = sim.data.site_xmat[site]
+        box = Box.__new__(Box)  # per-step hot path: the values are finite by construction
+        box.centre = sim.data.site_xpos[site].copy()
+        box.extent = np.array([EE_DEPTH, EE_DEPTH + EE_MAX_SPAN * sim.gripper_opening(), EE_HEIGHT])
+        box.yaw = float(np.arctan2(xmat[3], xmat[0]))
+        return box

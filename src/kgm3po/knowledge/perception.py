@@ -1,0 +1,372 @@
+"""Perception from RGB-D + instance masks: per-object point clouds fused across views and steps (BBQ-style).
+
+The simulator's instance masks play the detector. For every view: drop background, occluder (robot) and
+depth-edge pixels, back-project the rest with the camera's intrinsics and pose, split by instance id,
+voxel-downsample (one point per 1 cm voxel) and add the points of voxels not yet filled to that object's
+cloud. Static objects are fused at reset and at refresh steps; boxes are refit when a cloud changed.
+
+Dynamic objects (``movable`` affordance) are tracked every step by a moved-object detector:
+- *centre moved*: the stored points the current view should see again (they project onto pixels of the same
+  instance at a matching depth) are compared with the fresh points; a centroid offset above
+  ``move_threshold`` flags the object and shifts its cloud by that offset (a rigid-translation update);
+  when the view shows the object but none of its stored points (it moved away from where it was), the
+  offset is taken between the tops of the fresh and stored boxes;
+- *seen through*: stored points that project onto pixels whose observed depth lies clearly behind them are
+  free space now; they are deleted and the object is flagged.
+
+A detection without an instance id (a user's own detector) is associated with an existing object by 3-D box
+overlap plus label-embedding similarity (``associate``), or starts a new object.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from kgm3po.knowledge.boxes import Box, box_iou, fit_box
+
+_BITS = 19  # per axis: +-2.6 km at 1 cm voxels
+_OFFSET = 1 << (_BITS - 1)
+_ID_SHIFT = 3 * _BITS  # an instance id above the three axes keeps (id, voxel) keys in one int64
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """Thresholds of the point-cloud front end."""
+
+    voxel: float = 0.01
+    """Voxel edge for downsampling and fusion (m)."""
+    edge_relative: float = 0.03
+    """A pixel is a depth edge when a 4-neighbour's depth differs by more than this fraction of its depth."""
+    max_depth: float = 3.0
+    """Pixels farther than this (m) are ignored (background)."""
+    min_pixels: int = 4
+    """Pixels an object needs in a view to count as seen."""
+    max_pixels: int = 600
+    """Objects covering more pixels than this in a view (the table) are fused from every other row and column."""
+    move_threshold: float = 0.01
+    """Centre displacement that flags an object as moved (m)."""
+    see_through_margin: float = 0.02
+    """A stored point is free space when the observed depth exceeds its depth by this (m) + 2 % of depth."""
+    agree_tolerance: float = 0.015
+    """A stored point is seen again when the observed depth is within this (m) of its depth."""
+    min_points: int = 3
+    """Stored / fresh points needed for the moved test."""
+    associate_iou: float = 0.1
+    """Id-less detections: minimum 3-D IoU with an existing object's box."""
+    associate_similarity: float = 0.8
+    """Id-less detections: minimum cosine similarity of the label embeddings."""
+
+
+@dataclass
+class View:
+    """One camera image prepared for fusion."""
+
+    depth: np.ndarray
+    """(H, W) float32 metres along the optical axis."""
+    segmentation: np.ndarray
+    """(H, W) int32 instance ids (-1 background)."""
+    K: np.ndarray
+    """OpenCV intrinsics."""
+    pose: np.ndarray
+    """World-from-camera 4x4 (OpenCV frame)."""
+
+
+def voxel_keys(points: np.ndarray, voxel: float) -> np.ndarray:
+    """One int64 key per point's voxel."""
+    q = np.floor(points / voxel).astype(np.int64) + _OFFSET
+    return (q[:, 0] << (2 * _BITS)) | (q[:, 1] << _BITS) | q[:, 2]
+
+
+def downsample(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
+    """(sorted unique keys, one point per voxel)."""
+    keys, first = np.unique(voxel_keys(points, voxel), return_index=True)
+    return keys, points[first]
+
+
+@dataclass
+class ObjectCloud:
+    """The fused points of one object, one per voxel (keys kept sorted)."""
+
+    keys: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    version: int = 0
+    """Bumped on every change."""
+    fitted: int = -1
+    """Version the belief box was last fitted at (-1: never)."""
+    fitted_size: int = 0
+    shifted: bool = False
+    """Moved or trimmed since the last fit."""
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def add(self, keys: np.ndarray, points: np.ndarray) -> int:
+        """Add downsampled points in voxels not yet filled; returns how many were new."""
+        if len(self.keys):
+            pos = np.searchsorted(self.keys, keys).clip(max=len(self.keys) - 1)
+            new = self.keys[pos] != keys
+            keys, points = keys[new], points[new]
+        if not len(keys):
+            return 0
+        all_keys = np.concatenate([self.keys, keys])
+        order = np.argsort(all_keys, kind="stable")
+        self.keys, self.points = all_keys[order], np.concatenate([self.points, points])[order]
+        self.version += 1
+        return len(keys)
+
+    def keep(self, mask: np.ndarray) -> None:
+        self.keys, self.points = self.keys[mask], self.points[mask]
+        self.version += 1
+
+    def translate(self, offset: np.ndarray, voxel: float) -> None:
+        self.keys, self.points = downsample(self.points + offset, voxel)
+        self.version += 1
+
+    def needs_fit(self, growth: float = 0.05) -> bool:
+        """Changed since the last fit by a move / trim, or grown by more than ``growth``."""
+        if self.fitted < 0:
+            return True
+        if self.version == self.fitted:
+            return False
+        return self.shifted or len(self) > (1.0 + growth) * self.fitted_size
+
+    def box(self) -> Box:
+        self.fitted, self.fitted_size, self.shifted = self.version, len(self), False
+        return fit_box(self.points)
+
+
+@dataclass
+class Fused:
+    """What one ``observe`` / ``track`` call found."""
+
+    pixels: dict[int, int]
+    """Instance id -> labelled pixels in this view."""
+    moved: set[int] = field(default_factory=set)
+    """Instances flagged by the moved-object detector."""
+    offsets: dict[int, np.ndarray] = field(default_factory=dict)
+    """Rigid offsets applied to moved clouds."""
+
+
+class PointFusion:
+    """Per-instance clouds, updated view by view."""
+
+    def __init__(self, cfg: PerceptionConfig, ignore: tuple[int, ...] = ()) -> None:
+        self.cfg = cfg
+        self.ignore = ignore
+        self.clouds: dict[int, ObjectCloud] = {}
+        self._rays: dict[bytes, np.ndarray] = {}
+        self._packed: tuple[tuple, np.ndarray, np.ndarray] | None = None
+
+    def clear(self) -> None:
+        self.clouds.clear()
+        self._packed = None
+
+    def _pixel_rays(self, K: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        key = K.tobytes() + bytes(shape)
+        rays = self._rays.get(key)
+        if rays is None:
+            v, u = np.indices(shape)
+            rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(shape)], -1).reshape(-1, 3)
+            self._rays[key] = rays
+        return rays
+
+    def _quarter(self, shape: tuple[int, int]) -> np.ndarray:
+        key = b"quarter" + bytes(shape)
+        mask = self._rays.get(key)
+        if mask is None:
+            v, u = np.indices(shape)
+            mask = self._rays[key] = ((u % 2 == 0) & (v % 2 == 0)).ravel()
+        return mask
+
+    def edge_free(self, depth: np.ndarray) -> np.ndarray:
+        """Pixels in range and not on a depth discontinuity."""
+        d = depth
+        ok = d < self.cfg.max_depth
+        thr = self.cfg.edge_relative * d
+        ex = np.abs(d[:, 1:] - d[:, :-1]) > thr[:, 1:]
+        ey = np.abs(d[1:, :] - d[:-1, :]) > thr[1:, :]
+        ok[:, 1:] &= ~ex
+        ok[:, :-1] &= ~ex
+        ok[1:, :] &= ~ey
+        ok[:-1, :] &= ~ey
+        return ok
+
+    def _neighbours(self, shape: tuple[int, int]) -> np.ndarray:
+        """(4, H*W) flat indices of each pixel's 4-neighbours (the pixel itself at the border)."""
+        key = b"nbr" + bytes(shape)
+        nbr = self._rays.get(key)
+        if nbr is None:
+            h, w = shape
+            v, u = np.indices(shape)
+            flat = v * w + u
+            nbr = np.stack(
+                [
+                    np.where(u < w - 1, flat + 1, flat),
+                    np.where(u > 0, flat - 1, flat),
+                    np.where(v < h - 1, flat + w, flat),
+                    np.where(v > 0, flat - w, flat),
+                ]
+            ).reshape(4, -1)
+            self._rays[key] = nbr
+        return nbr
+
+    def edge_free_at(self, depth: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """``edge_free`` at the flat pixel indices ``idx`` only (cheap when few pixels matter)."""
+        d = depth.ravel()
+        di = d[idx]
+        near = np.abs(d[self._neighbours(depth.shape)[:, idx]] - di) <= self.cfg.edge_relative * di
+        return near.all(axis=0) & (di < self.cfg.max_depth)
+
+    def _fresh(
+        self, view: View, ok: np.ndarray | None, ids: set[int] | None
+    ) -> tuple[dict[int, int], np.ndarray, np.ndarray]:
+        """Pixel counts of every instance, and the downsampled fresh points (owner ids, points) of ``ids``
+        (None: every instance but the ignored ones)."""
+        seg = view.segmentation.ravel().astype(np.intp)
+        counts = np.bincount(seg + 1)
+        pixels = {i - 1: int(c) for i, c in enumerate(counts) if c and i > 0}
+        wanted = {i for i, c in pixels.items() if c >= self.cfg.min_pixels and i not in self.ignore}
+        if ids is not None:
+            wanted &= ids
+        if not wanted:
+            return pixels, np.zeros(0, np.int64), np.zeros((0, 3))
+        lut = np.zeros(len(counts), bool)
+        lut[[i + 1 for i in wanted]] = True
+        big = [i for i in wanted if pixels[i] > self.cfg.max_pixels]
+        if big:  # large surfaces (the table): a regular quarter of their pixels is plenty at 1 cm voxels
+            thin = np.zeros(len(counts), bool)
+            thin[[i + 1 for i in big]] = True
+            keep = lut[seg + 1] & ~(thin[seg + 1] & ~self._quarter(view.depth.shape))
+        else:
+            keep = lut[seg + 1]
+        if ok is not None:
+            keep &= ok.ravel()
+        flat = np.flatnonzero(keep)
+        if ok is None:
+            flat = flat[self.edge_free_at(view.depth, flat)]
+        owner = seg[flat].astype(np.int64)
+        cam = self._pixel_rays(view.K, view.depth.shape)[flat] * view.depth.ravel()[flat, None].astype(np.float64)
+        world = cam @ view.pose[:3, :3].T + view.pose[:3, 3]
+        _, first = np.unique((owner << _ID_SHIFT) | voxel_keys(world, self.cfg.voxel), return_index=True)
+        return pixels, owner[first], world[first]
+
+    # ---------------------------------------------------------------- full fusion (reset, refresh)
+    def observe(self, view: View, ids: set[int] | None = None) -> Fused:
+        """Add the points of ``ids`` (None: all) seen in this view to their clouds (new voxels only)."""
+        pixels, owner, pts = self._fresh(view, self.edge_free(view.depth), ids)
+        starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]]) if len(owner) else np.zeros(0, int)
+        for s, e in zip(starts, np.r_[starts[1:], len(owner)], strict=True):
+            i = int(owner[s])
+            keys = voxel_keys(pts[s:e], self.cfg.voxel)
+            self.clouds.setdefault(i, ObjectCloud()).add(keys, pts[s:e])
+        return Fused(pixels)
+
+    # ---------------------------------------------------------------- per-step tracking
+    def _pack(self, ids: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Points and owner ids of the tracked clouds, cached until one of them changes."""
+        key = tuple((i, self.clouds[i].version) for i in ids if i in self.clouds)
+        if self._packed is None or self._packed[0] != key:
+            pts = [self.clouds[i].points for i, _ in key]
+            own = [np.full(len(p), i, np.int64) for (i, _), p in zip(key, pts, strict=True)]
+            self._packed = (
+                key,
+                np.concatenate(pts) if pts else np.zeros((0, 3)),
+                np.concatenate(own) if own else np.zeros(0, np.int64),
+            )
+        return self._packed[1], self._packed[2]
+
+    def track(self, view: View, ids: set[int]) -> Fused:
+        """Moved-object detection for the clouds of ``ids`` against one view (see the module docstring);
+        moved clouds are shifted and get the fresh points. Vectorised over objects: this runs every step."""
+        cfg = self.cfg
+        pixels, owner, fresh = self._fresh(view, None, ids)
+        out = Fused(pixels)
+        tracked = sorted(i for i in ids if i in self.clouds and len(self.clouds[i]))
+        if not tracked:
+            return out
+        pts, own = self._pack(tracked)
+        local = np.full(max(max(tracked), int(owner.max()) if len(owner) else 0) + 1, len(tracked), np.int64)
+        local[tracked] = np.arange(len(tracked))
+        k = len(tracked) + 1  # the last bin collects fresh points of untracked objects
+        R, t = view.pose[:3, :3], view.pose[:3, 3]
+        cam = (pts - t) @ R
+        z = cam[:, 2]
+        h, w = view.depth.shape
+        zs = np.where(z > 1e-3, z, 1.0)
+        u = np.rint(view.K[0, 0] * cam[:, 0] / zs + view.K[0, 2]).astype(np.int64)
+        v = np.rint(view.K[1, 1] * cam[:, 1] / zs + view.K[1, 2]).astype(np.int64)
+        inside = (z > 1e-3) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        idx = np.where(inside, v * w + u, 0)
+        obs = view.depth.ravel()[idx]
+        valid = inside & self.edge_free_at(view.depth, idx)
+        again = valid & (view.segmentation.ravel()[idx] == own) & (np.abs(obs - z) < cfg.agree_tolerance)
+        gone = valid & (obs > z + cfg.see_through_margin + 0.02 * z)
+        lo = local[own]
+        n_again = np.bincount(lo[again], minlength=k)
+        n_gone = np.bincount(lo[gone], minlength=k)
+        lf = local[owner]
+        n_fresh = np.bincount(lf, minlength=k)
+        sum_again = np.zeros((k, 3))
+        np.add.at(sum_again, lo[again], pts[again])
+        sum_fresh = np.zeros((k, 3))
+        np.add.at(sum_fresh, lf, fresh)
+        offsets = sum_fresh / np.maximum(n_fresh, 1)[:, None] - sum_again / np.maximum(n_again, 1)[:, None]
+        shifted = np.linalg.norm(offsets, axis=1) > cfg.move_threshold
+        for j, i in enumerate(tracked):
+            if n_fresh[j] < cfg.min_points:
+                offset = None
+            elif n_again[j] >= cfg.min_points:
+                offset = offsets[j] if shifted[j] else None
+            else:
+                offset = self._jump(i, fresh[lf == j])
+            cloud = self.clouds[i]
+            if offset is not None:
+                f = fresh[lf == j]
+                cloud.translate(offset, cfg.voxel)
+                cloud.add(voxel_keys(f, cfg.voxel), f)
+                cloud.shifted = True
+                out.offsets[i] = offset
+                out.moved.add(i)
+            elif n_gone[j] >= cfg.min_points:
+                cloud.keep(~gone[own == i])
+                cloud.shifted = True
+                out.moved.add(i)
+        return out
+
+    def _jump(self, i: int, fresh: np.ndarray) -> np.ndarray | None:
+        """Object ``i`` is seen where none of its stored points are: if the fresh points' bounds are apart
+        from the stored ones by more than ``move_threshold`` on some axis, the offset between the two
+        (centres in x, y; tops in z, since a camera sees an object's upper side)."""
+        stored = self.clouds[i].points
+        lo, hi = stored.min(axis=0), stored.max(axis=0)
+        flo, fhi = fresh.min(axis=0), fresh.max(axis=0)
+        if np.max(np.maximum(flo - hi, lo - fhi)) > self.cfg.move_threshold:
+            return np.r_[0.5 * (flo[:2] + fhi[:2] - lo[:2] - hi[:2]), fhi[2] - hi[2]]
+        return None
+
+    # ---------------------------------------------------------------- id-less detections
+    def associate(
+        self,
+        points: np.ndarray,
+        embedding: np.ndarray,
+        embeddings: dict[int, np.ndarray],
+        new_id: int,
+    ) -> int:
+        """Merge a detection without an instance id into the best-matching object (3-D IoU with its box above
+        ``associate_iou`` and label-embedding cosine above ``associate_similarity``; highest IoU x similarity
+        wins) or into a new object ``new_id``; returns the id used."""
+        cfg = self.cfg
+        box = fit_box(points)
+        best, score = new_id, 0.0
+        for i, cloud in self.clouds.items():
+            if not len(cloud) or i not in embeddings:
+                continue
+            iou = box_iou(box, cloud.box())
+            sim = float(np.dot(embedding, embeddings[i]))
+            if iou >= cfg.associate_iou and sim >= cfg.associate_similarity and iou * sim > score:
+                best, score = i, iou * sim
+        keys, pts = downsample(points, cfg.voxel)
+        self.clouds.setdefault(best, ObjectCloud()).add(keys, pts)
+        return best

@@ -1,0 +1,197 @@
+"""Graph sources: where the object beliefs (boxes, visibility) come from, behind one interface.
+
+- ``perception`` (default): RGB-D + instance masks fused into per-object clouds (``perception.py``), built
+  from the four scan views and the first wrist view at reset, then updated from every wrist view.
+- ``ground_truth``: the same beliefs from simulator geometry (each object's geom corners, boxed by the same
+  fit), visibility still from the wrist mask — the reference against which perception is measured.
+
+Add a source by subclassing ``GraphSource`` and calling ``register_source(name, cls)``; select it with
+``KGConfig(source=name)`` (``kg={"source": name}`` on the env).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import mujoco
+import numpy as np
+
+from kgm3po.knowledge.boxes import Box, fit_box
+from kgm3po.knowledge.perception import PointFusion, View
+from kgm3po.sim.rendering import Frame, camera_pose, intrinsics
+from kgm3po.sim.scene import SCAN_CAMERAS, WRIST_CAMERA
+
+
+@dataclass
+class Belief:
+    """A source's current belief about one object."""
+
+    box: Box
+    visible: bool = False
+    last_seen: int = -1
+    moved: bool = False
+
+
+class GraphSource(ABC):
+    """Maintains ``beliefs`` (instance name -> Belief) for the objects of one env."""
+
+    name: ClassVar[str]
+
+    def __init__(self, env: Any, cfg: Any) -> None:
+        self.env, self.cfg = env, cfg
+        scene = env.sim.scene
+        self.instances: list[str] = list(scene.instances)
+        self.robot_id = scene.instance_id("robot")
+        self.beliefs: dict[str, Belief] = {}
+        self.movable: set[int] = set()
+
+    def bind_objects(self, objects: dict[str, Any]) -> None:
+        """The task's objects for this episode (labels, affordances)."""
+        self.movable = {self.instances.index(n) for n, info in objects.items() if "movable" in info.affordances}
+
+    @abstractmethod
+    def reset(self, wrist: Frame) -> dict[str, Belief]:
+        """Initial beliefs at step 0 (``wrist``: the first wrist frame with depth and segmentation)."""
+
+    @abstractmethod
+    def step(self, wrist: Frame, step: int, refresh: bool) -> dict[str, Belief]:
+        """Update from this step's wrist frame; ``refresh``: a refresh step (refit what changed)."""
+
+    def _visibility(self, pixels: dict[int, int], step: int) -> None:
+        need = self.cfg.perception.min_pixels
+        for name, belief in self.beliefs.items():
+            belief.visible = pixels.get(self.instances.index(name), 0) >= need
+            if belief.visible:
+                belief.last_seen = step
+
+    def wrist_view(self, frame: Frame) -> View:
+        return self.view(WRIST_CAMERA, frame)
+
+    def view(self, camera: str, frame: Frame | None = None) -> View:
+        """A fusion view of ``camera`` (rendered now unless ``frame`` is given), depth noise applied."""
+        sim = self.env.sim
+        cam = sim.model.camera(camera).id
+        if frame is None:
+            frame = sim.render(cam, rgb=False, depth=True, segmentation="objects")
+            frame.depth = self.env.events.observe("depth", frame.depth)
+        h, w = frame.depth.shape
+        return View(frame.depth, frame.segmentation, intrinsics(sim.model, cam, w, h), camera_pose(sim.data, cam))
+
+
+class PerceptionSource(GraphSource):
+    """Beliefs from fused RGB-D point clouds."""
+
+    name = "perception"
+
+    def __init__(self, env: Any, cfg: Any) -> None:
+        super().__init__(env, cfg)
+        self.fusion = PointFusion(cfg.perception, ignore=(self.robot_id,))
+
+    def reset(self, wrist: Frame) -> dict[str, Belief]:
+        self.fusion.clear()
+        for cam in SCAN_CAMERAS:
+            self.fusion.observe(self.view(cam))
+        seen = self.fusion.observe(self.wrist_view(wrist))
+        self.beliefs = {
+            self.instances[i]: Belief(cloud.box(), last_seen=0) for i, cloud in sorted(self.fusion.clouds.items())
+        }
+        self._visibility(seen.pixels, 0)
+        return self.beliefs
+
+    def step(self, wrist: Frame, step: int, refresh: bool) -> dict[str, Belief]:
+        view = self.wrist_view(wrist)
+        fused = self.fusion.track(view, self.movable)
+        for i, offset in fused.offsets.items():  # follow moved objects at once; refit at the refresh
+            belief = self.beliefs[self.instances[i]]
+            belief.box = Box(belief.box.centre + offset, belief.box.extent, belief.box.yaw)
+        for i in fused.moved:
+            self.beliefs[self.instances[i]].moved = True
+        if refresh:
+            self.fusion.observe(view)
+            for i, cloud in self.fusion.clouds.items():
+                name = self.instances[i]
+                if name not in self.beliefs:
+                    self.beliefs[name] = Belief(cloud.box())
+                elif len(cloud) and cloud.needs_fit():
+                    self.beliefs[name].box = cloud.box()
+        self._visibility(fused.pixels, step)
+        return self.beliefs
+
+
+def _geom_corners(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray) -> np.ndarray:
+    """World corners of the local bounding boxes of ``geoms`` (boxes, cylinders, capsules, spheres)."""
+    out = []
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    for g in geoms:
+        t, s = model.geom_type[g], model.geom_size[g]
+        if t == mujoco.mjtGeom.mjGEOM_BOX:
+            half = s
+        elif t == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            half = np.array([s[0], s[0], s[1]])
+        elif t == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            half = np.array([s[0], s[0], s[1] + s[0]])
+        elif t == mujoco.mjtGeom.mjGEOM_SPHERE:
+            half = np.array([s[0]] * 3)
+        else:
+            half = model.geom_aabb[g, 3:]
+        out.append(data.geom_xpos[g] + (signs * half) @ data.geom_xmat[g].reshape(3, 3).T)
+    return np.concatenate(out)
+
+
+class GroundTruthSource(GraphSource):
+    """Beliefs from simulator geometry; visibility from the wrist mask."""
+
+    name = "ground_truth"
+
+    def __init__(self, env: Any, cfg: Any) -> None:
+        super().__init__(env, cfg)
+        scene = env.sim.scene
+        model = scene.model
+        object_geoms = model.geom_group == 0
+        self.geoms = {
+            n: np.flatnonzero(object_geoms & (scene.geom_instance == i))
+            for i, n in enumerate(self.instances)
+            if n != "robot"
+        }
+        self._anchor: dict[str, np.ndarray] = {}
+
+    def _box(self, name: str) -> Box:
+        sim = self.env.sim
+        return fit_box(_geom_corners(sim.model, sim.data, self.geoms[name]))
+
+    def reset(self, wrist: Frame) -> dict[str, Belief]:
+        self.beliefs = {n: Belief(self._box(n), last_seen=0) for n, g in self.geoms.items() if len(g)}
+        self._anchor = {n: b.box.centre.copy() for n, b in self.beliefs.items()}
+        self._visibility(self._pixels(wrist), 0)
+        return self.beliefs
+
+    def step(self, wrist: Frame, step: int, refresh: bool) -> dict[str, Belief]:
+        for name, belief in self.beliefs.items():
+            if self.instances.index(name) in self.movable or refresh:
+                belief.box = self._box(name)
+                if np.linalg.norm(belief.box.centre - self._anchor[name]) > self.cfg.perception.move_threshold:
+                    belief.moved = True
+                    self._anchor[name] = belief.box.centre.copy()
+        self._visibility(self._pixels(wrist), step)
+        return self.beliefs
+
+    def _pixels(self, frame: Frame) -> dict[int, int]:
+        seg = frame.segmentation
+        counts = np.bincount(seg[seg >= 0].ravel(), minlength=len(self.instances))
+        return {i: int(c) for i, c in enumerate(counts) if c}
+
+
+GRAPH_SOURCES: dict[str, type[GraphSource]] = {"perception": PerceptionSource, "ground_truth": GroundTruthSource}
+
+
+def register_source(name: str, cls: type[GraphSource]) -> None:
+    """Make a source selectable by name."""
+    GRAPH_SOURCES[name] = cls
+
+
+def make_source(name: str, env: Any, cfg: Any) -> GraphSource:
+    if name not in GRAPH_SOURCES:
+        raise ValueError(f"unknown graph source {name!r}; valid sources: {', '.join(GRAPH_SOURCES)}")
+    return GRAPH_SOURCES[name](env, cfg)
