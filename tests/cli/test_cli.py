@@ -79,12 +79,38 @@ def test_demo_writes_a_run_directory(tmp_path: Path):
     assert not list(tmp_path.glob(".demo.*"))  # no temp dir left behind
 
 
+def test_graph_writes_json_per_step_and_pictures(tmp_path: Path):
+    out = tmp_path / "g"
+    kgm3po("graph", "--task", "po-pick", "--seed", "1", "--steps", "5", "--out", str(out))
+    files = sorted(p.name for p in out.glob("graph_*.json"))
+    assert files == [f"graph_{i:03d}.json" for i in range(6)]
+    doc = json.loads((out / "graph_000.json").read_text())
+    assert doc["step"] == 0 and {"key", "label", "centre", "extent", "visible"} <= set(doc["nodes"][0])
+    assert any(e["relation"] == "on" for e in doc["edges"])
+    assert (out / "graph_first.png").stat().st_size > 10_000 and (out / "graph_last.png").is_file()
+
+
+def test_graph_eval_json():
+    d = json.loads(kgm3po("graph-eval", "--task", "pick-place", "--episodes", "1", "--json").stdout)
+    assert {"centre_err_m", "box_iou", "update_ms", "relations", "node_recall"} <= set(d)
+    assert set(d["relations"]["on"]) == {"precision", "recall", "support"}
+
+
+def test_bench_env_with_the_graph_reports_its_share():
+    d = json.loads(kgm3po("bench", "env", "--obs", "camera+kg", "--num-envs", "2", "--steps", "5", "--json").stdout)
+    kg = d["kg"]
+    assert d["obs"] == "camera+kg" and kg["kg_step_ms"] > 0 and "kg_overhead_pct" in kg
+    assert {"depth_and_mask_pass_ms", "update_ms", "reset_build_ms"} <= set(kg["split_ms_per_step"])
+
+
 @pytest.mark.parametrize(
     "args,needle",
     [
         (["expert", "--task", "fold-laundry"], "valid tasks: pick-cube, pick-place, open-cabinet"),
         (["random", "--robot", "kuka"], "valid robots: franka, ur5e"),
-        (["bench", "env", "--obs", "lidar"], "valid obs modes: state, camera"),
+        (["bench", "env", "--obs", "lidar"], "valid obs modes: state, camera, camera+kg"),
+        (["graph-eval", "--source", "lidar"], "valid graph sources: perception, ground_truth"),
+        (["graph", "--noise", "loud", "--out", "x"], "valid graph noise presets: clean, low, high"),
         (["expert", "--episodes", "-3"], "positive integer"),
     ],
 )

@@ -121,7 +121,7 @@ def draw_graph(env: Any, graph: SceneGraph, camera: str = SCAN_CAMERAS[0], size:
         width = 2 if node.visible else 1  # type: ignore[union-attr]
         for a, b in _BOX_EDGES:
             draw.line([tuple(uv[a]), tuple(uv[b])], fill=colour, width=width)
-        top = project(node.box.centre + [0, 0, node.box.extent[2] / 2])[0]  # type: ignore[union-attr]
+        top = project(node.box.centre + np.array([0.0, 0.0, node.box.extent[2] / 2]))[0]  # type: ignore[union-attr]
         draw.text((top[0] + 3, top[1] - 12), node.label, fill=colour)  # type: ignore[union-attr]
     for name in _DRAWN:
         r = RELATIONS.index(name)
@@ -177,6 +177,7 @@ def record_graph(
         if term or trunc:
             break
     draw_graph(env, env.kg.graph).save(out / "graph_last.png")
-    summary = {"env_id": env_id(task, robot), "seed": seed, "steps": env.kg.graph.step, "goal": env.task.goal, "out": str(out)}
+    g = env.kg.graph
+    summary = {"env_id": env_id(task, robot), "seed": seed, "steps": g.step, "goal": env.task.goal, "out": str(out)}
     env.close()
     return summary

@@ -50,6 +50,52 @@ def step_breakdown(
     return {k: round(v, 4) for k, v in out.items()}
 
 
+def kg_breakdown(task: str, robot: str, steps: int = 600, seed: int = 0, **env_kwargs) -> dict:
+    """What the scene graph adds to an env step, one env in-process: camera-only vs camera+kg step time on
+    the same actions (resets included), and the split of the difference."""
+    envs = {m: make_env(task, robot, obs_mode=m, **env_kwargs) for m in ("camera", "camera+kg")}
+    actions = np.random.default_rng(seed).uniform(-1, 1, (steps, 7))
+    step_ms = {}
+    for mode, env in envs.items():
+        env.reset(seed=seed)
+        if env.kg is not None:
+            env.kg.timing.update({k: 0 for k in env.kg.timing})
+        t0 = time.perf_counter()
+        for a in actions:
+            _, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                env.reset()
+        step_ms[mode] = 1e3 * (time.perf_counter() - t0) / steps
+    env = envs["camera+kg"]
+    t = env.kg.timing
+    sim, cam = env.sim, env.sim.model.camera("wrist").id
+
+    def render_ms(**kw) -> float:
+        t0 = time.perf_counter()
+        for _ in range(200):
+            sim.render(cam, **kw)
+        return 5.0 * (time.perf_counter() - t0)
+
+    plain, full = render_ms(), render_ms(depth=True, segmentation="objects")
+    for e in envs.values():
+        e.close()
+    cam_ms, kg_ms = step_ms["camera"], step_ms["camera+kg"]
+    split = {
+        "depth_and_mask_pass_ms": full - plain,
+        "update_ms": 1e3 * t["update_s"] / steps,
+        "refresh_and_tensors_ms": 1e3 * t["refresh_s"] / steps,
+        "reset_build_ms_per_step": 1e3 * t["reset_s"] / steps,
+        "reset_build_ms": 1e3 * t["reset_s"] / max(t["resets"], 1),
+    }
+    split["other_ms"] = max(0.0, kg_ms - cam_ms - sum(v for k, v in split.items() if k != "reset_build_ms"))
+    return {
+        "camera_step_ms": round(cam_ms, 4),
+        "kg_step_ms": round(kg_ms, 4),
+        "kg_overhead_pct": round(100.0 * (kg_ms / cam_ms - 1.0), 1),
+        "split_ms_per_step": {k: round(v, 4) for k, v in split.items()},
+    }
+
+
 def bench_env(
     task: str,
     robot: str,
@@ -89,7 +135,7 @@ def bench_env(
         "task": task,
         "robot": robot,
         "obs": obs,
-        "render_mode": render_quality if obs == "camera" else "none",
+        "render_mode": render_quality if obs != "state" else "none",
         "num_envs": num_envs,
         "num_workers": workers,
         "steps": steps,
@@ -98,11 +144,13 @@ def bench_env(
         "steps_per_s": round(steps * num_envs / wall, 1),
         "cores": os.cpu_count(),
         "mujoco": mujoco.__version__,
-        "gl": select_gl_backend() if obs == "camera" else "none",
+        "gl": select_gl_backend() if obs != "state" else "none",
         "randomisation": env_kwargs.get("randomisation", "default"),
     }
-    if breakdown and obs == "camera":
+    if breakdown and obs != "state":
         result["breakdown_ms_per_step"] = step_breakdown(
             task, robot, render_quality=render_quality, seed=seed, **env_kwargs
         )
+    if breakdown and obs == "camera+kg":
+        result["kg"] = kg_breakdown(task, robot, seed=seed, render_quality=render_quality, **env_kwargs)
     return result

@@ -49,12 +49,14 @@ class OnlineGraph:
         self.containers = np.zeros(cfg.n_max, bool)
         self.rng = np.random.default_rng(0)
         self.objects: dict[str, Any] = {}
-        self.timing = {"update_s": 0.0, "refresh_s": 0.0, "steps": 0}
+        self.timing = {"update_s": 0.0, "refresh_s": 0.0, "steps": 0, "reset_s": 0.0, "resets": 0}
+        """Seconds spent in per-step updates, in refreshes (and tensor writing), and in reset builds."""
         self.last_frame: Frame | None = None
         """The wrist frame of the latest reset / step (what a reference graph can be fed)."""
 
     # ---------------------------------------------------------------- lifecycle
     def reset(self, wrist: Frame, rng: np.random.Generator) -> None:
+        t0 = time.perf_counter()
         self.last_frame = wrist
         self.rng = np.random.default_rng(rng.integers(2**63))
         self.objects = self.env.task.scene_objects(self.env.sim)
@@ -69,6 +71,8 @@ class OnlineGraph:
         self._relabel()
         self._relations(None)
         self.tensors.write_state(self.graph, self.noise, self.rng)
+        self.timing["reset_s"] += time.perf_counter() - t0
+        self.timing["resets"] += 1
 
     def step(self, wrist: Frame) -> None:
         t0 = time.perf_counter()

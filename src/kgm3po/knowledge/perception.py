@@ -6,11 +6,10 @@ voxel-downsample (one point per 1 cm voxel) and add the points of voxels not yet
 cloud. Static objects are fused at reset and at refresh steps; boxes are refit when a cloud changed.
 
 Dynamic objects (``movable`` affordance) are tracked every step by a moved-object detector:
-- *centre moved*: the stored points the current view should see again (they project onto pixels of the same
-  instance at a matching depth) are compared with the fresh points; a centroid offset above
-  ``move_threshold`` flags the object and shifts its cloud by that offset (a rigid-translation update);
-  when the view shows the object but none of its stored points (it moved away from where it was), the
-  offset is taken between the tops of the fresh and stored boxes;
+- *centre moved*: the fresh points of the object are aligned to its stored cloud by a translation-only ICP
+  (skipped when they already lie on it); an offset above ``move_threshold`` that explains the fresh points
+  flags the object and shifts its cloud (a rigid-translation update); when the object jumped beyond the
+  ICP's reach, the offset is taken between the tops of the fresh and stored extents;
 - *seen through*: stored points that project onto pixels whose observed depth lies clearly behind them are
   free space now; they are deleted and the object is flagged.
 
@@ -23,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from kgm3po.knowledge.boxes import Box, box_iou, fit_box
 
@@ -52,7 +52,9 @@ class PerceptionConfig:
     agree_tolerance: float = 0.015
     """A stored point is seen again when the observed depth is within this (m) of its depth."""
     min_points: int = 3
-    """Stored / fresh points needed for the moved test."""
+    """Fresh points needed for the moved test, and seen-through points needed to trim a cloud."""
+    icp_iterations: int = 3
+    """Translation-only ICP iterations of the moved test."""
     associate_iou: float = 0.1
     """Id-less detections: minimum 3-D IoU with an existing object's box."""
     associate_similarity: float = 0.8
@@ -158,10 +160,12 @@ class PointFusion:
         self.clouds: dict[int, ObjectCloud] = {}
         self._rays: dict[bytes, np.ndarray] = {}
         self._packed: tuple[tuple, np.ndarray, np.ndarray] | None = None
+        self._trees: dict[int, tuple[int, object]] = {}
 
     def clear(self) -> None:
         self.clouds.clear()
         self._packed = None
+        self._trees.clear()
 
     def _pixel_rays(self, K: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
         key = K.tobytes() + bytes(shape)
@@ -256,7 +260,9 @@ class PointFusion:
     def observe(self, view: View, ids: set[int] | None = None) -> Fused:
         """Add the points of ``ids`` (None: all) seen in this view to their clouds (new voxels only)."""
         pixels, owner, pts = self._fresh(view, self.edge_free(view.depth), ids)
-        starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]]) if len(owner) else np.zeros(0, int)
+        if not len(owner):
+            return Fused(pixels)
+        starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
         for s, e in zip(starts, np.r_[starts[1:], len(owner)], strict=True):
             i = int(owner[s])
             keys = voxel_keys(pts[s:e], self.cfg.voxel)
@@ -279,17 +285,35 @@ class PointFusion:
 
     def track(self, view: View, ids: set[int]) -> Fused:
         """Moved-object detection for the clouds of ``ids`` against one view (see the module docstring);
-        moved clouds are shifted and get the fresh points. Vectorised over objects: this runs every step."""
+        moved clouds are shifted and get the fresh points. This runs every step."""
         cfg = self.cfg
         pixels, owner, fresh = self._fresh(view, None, ids)
         out = Fused(pixels)
         tracked = sorted(i for i in ids if i in self.clouds and len(self.clouds[i]))
         if not tracked:
             return out
+        gone = self._seen_through(view, tracked)
+        for i in tracked:
+            f = fresh[owner == i]
+            cloud = self.clouds[i]
+            offset = self._offset(i, f, gone[i]) if len(f) >= cfg.min_points else None
+            if offset is not None:
+                cloud.translate(offset, cfg.voxel)
+                cloud.add(voxel_keys(f, cfg.voxel), f)
+                cloud.shifted = True
+                out.offsets[i] = offset
+                out.moved.add(i)
+            elif gone[i].sum() >= cfg.min_points:
+                cloud.keep(~gone[i])
+                cloud.shifted = True
+                out.moved.add(i)
+        return out
+
+    def _seen_through(self, view: View, tracked: list[int]) -> dict[int, np.ndarray]:
+        """Per tracked cloud, the mask of its points that project onto pixels whose depth lies clearly behind
+        them (free space now), from one projection of all tracked clouds."""
+        cfg = self.cfg
         pts, own = self._pack(tracked)
-        local = np.full(max(max(tracked), int(owner.max()) if len(owner) else 0) + 1, len(tracked), np.int64)
-        local[tracked] = np.arange(len(tracked))
-        k = len(tracked) + 1  # the last bin collects fresh points of untracked objects
         R, t = view.pose[:3, :3], view.pose[:3, 3]
         cam = (pts - t) @ R
         z = cam[:, 2]
@@ -300,51 +324,49 @@ class PointFusion:
         inside = (z > 1e-3) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
         idx = np.where(inside, v * w + u, 0)
         obs = view.depth.ravel()[idx]
-        valid = inside & self.edge_free_at(view.depth, idx)
-        again = valid & (view.segmentation.ravel()[idx] == own) & (np.abs(obs - z) < cfg.agree_tolerance)
-        gone = valid & (obs > z + cfg.see_through_margin + 0.02 * z)
-        lo = local[own]
-        n_again = np.bincount(lo[again], minlength=k)
-        n_gone = np.bincount(lo[gone], minlength=k)
-        lf = local[owner]
-        n_fresh = np.bincount(lf, minlength=k)
-        sum_again = np.zeros((k, 3))
-        np.add.at(sum_again, lo[again], pts[again])
-        sum_fresh = np.zeros((k, 3))
-        np.add.at(sum_fresh, lf, fresh)
-        offsets = sum_fresh / np.maximum(n_fresh, 1)[:, None] - sum_again / np.maximum(n_again, 1)[:, None]
-        shifted = np.linalg.norm(offsets, axis=1) > cfg.move_threshold
-        for j, i in enumerate(tracked):
-            if n_fresh[j] < cfg.min_points:
-                offset = None
-            elif n_again[j] >= cfg.min_points:
-                offset = offsets[j] if shifted[j] else None
-            else:
-                offset = self._jump(i, fresh[lf == j])
-            cloud = self.clouds[i]
-            if offset is not None:
-                f = fresh[lf == j]
-                cloud.translate(offset, cfg.voxel)
-                cloud.add(voxel_keys(f, cfg.voxel), f)
-                cloud.shifted = True
-                out.offsets[i] = offset
-                out.moved.add(i)
-            elif n_gone[j] >= cfg.min_points:
-                cloud.keep(~gone[own == i])
-                cloud.shifted = True
-                out.moved.add(i)
-        return out
+        gone = inside & self.edge_free_at(view.depth, idx) & (obs > z + cfg.see_through_margin + 0.02 * z)
+        return {i: gone[own == i] for i in tracked}
 
-    def _jump(self, i: int, fresh: np.ndarray) -> np.ndarray | None:
-        """Object ``i`` is seen where none of its stored points are: if the fresh points' bounds are apart
-        from the stored ones by more than ``move_threshold`` on some axis, the offset between the two
-        (centres in x, y; tops in z, since a camera sees an object's upper side)."""
+    def _offset(self, i: int, fresh: np.ndarray, gone: np.ndarray) -> np.ndarray | None:
+        """Rigid offset of object ``i`` if the fresh points say it moved, else None.
+
+        Fresh points lying on the stored cloud (median nearest-neighbour distance within a voxel) mean it
+        stayed. Otherwise two translations are tried: a translation-only ICP (nearest neighbours in a KD-tree
+        of the cloud; good along surface normals, e.g. a drawer sliding out) and the shift between the fresh
+        and stored extents (x-y centres and tops; good for small objects seen from above sliding on the
+        table, where ICP slides poorly). The better-aligning one counts when it exceeds ``move_threshold``
+        and at least halves the residual; when neither explains the view but the object is seen clear of
+        where it was stored (its stored points seen through, or its bounds apart), the extents shift counts.
+        """
+        cfg = self.cfg
+        tree = self._tree(i)
+        d0 = float(np.median(tree.query(fresh)[0]))
+        if d0 <= cfg.voxel:
+            return None
         stored = self.clouds[i].points
+        icp = np.zeros(3)
+        for _ in range(cfg.icp_iterations):
+            _, nn = tree.query(fresh - icp)
+            icp = icp + np.median(fresh - icp - stored[nn], axis=0)
         lo, hi = stored.min(axis=0), stored.max(axis=0)
         flo, fhi = fresh.min(axis=0), fresh.max(axis=0)
-        if np.max(np.maximum(flo - hi, lo - fhi)) > self.cfg.move_threshold:
-            return np.r_[0.5 * (flo[:2] + fhi[:2] - lo[:2] - hi[:2]), fhi[2] - hi[2]]
-        return None
+        extents = np.r_[0.5 * (flo[:2] + fhi[:2] - lo[:2] - hi[:2]), fhi[2] - hi[2]]
+        residual = [float(np.median(tree.query(fresh - c)[0])) for c in (icp, extents)]
+        best = int(np.argmin(residual))
+        offset = (icp, extents)[best]
+        if np.linalg.norm(offset) <= cfg.move_threshold:
+            return None
+        if residual[best] <= 0.5 * d0 and residual[best] <= cfg.agree_tolerance:
+            return offset
+        apart = np.max(np.maximum(flo - hi, lo - fhi)) > cfg.move_threshold
+        return extents if apart or gone.sum() >= cfg.min_points else None
+
+    def _tree(self, i: int) -> cKDTree:
+        cloud = self.clouds[i]
+        cached = self._trees.get(i)
+        if cached is None or cached[0] != cloud.version:
+            cached = self._trees[i] = (cloud.version, cKDTree(cloud.points))
+        return cached[1]
 
     # ---------------------------------------------------------------- id-less detections
     def associate(

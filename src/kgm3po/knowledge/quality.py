@@ -32,6 +32,8 @@ class QualityTally:
     table_centre_err: list[float] = field(default_factory=list)
     counts: dict[tuple[bool, str, str], int] = field(default_factory=lambda: defaultdict(int))
     """(at a refresh step, relation, tp / fp / fn) -> count."""
+    by_key: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
+    """Centre errors per node key (visible steps), e.g. to see that a closed drawer's hidden body dominates."""
     nodes_ref: int = 0
     nodes_found: int = 0
 
@@ -49,6 +51,7 @@ class QualityTally:
                 self.table_centre_err.append(err)
             elif k not in EXCLUDED and a.visible:  # type: ignore[union-attr]
                 self.centre_err.append(err)
+                self.by_key[k].append(err)
                 self.iou.append(box_iou(a.box, b.box))  # type: ignore[union-attr]
         ti = np.array([test_slots[k] for k in common])
         ri = np.array([ref_slots[k] for k in common])
@@ -81,6 +84,7 @@ class QualityTally:
             "box_iou": round(float(np.mean(self.iou)), 4) if self.iou else None,
             "table_centre_err_m": round(float(np.mean(self.table_centre_err)), 4) if self.table_centre_err else None,
             "node_recall": ratio(self.nodes_found, self.nodes_ref),
+            "centre_err_by_node_m": {k: round(float(np.mean(v)), 4) for k, v in sorted(self.by_key.items())},
             "relations": rel(True),
             "relations_all_steps": rel(False),
         }

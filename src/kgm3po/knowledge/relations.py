@@ -1,11 +1,11 @@
 """Geometric relations between scene-graph nodes, from their gravity-aligned boxes.
 
-World frame = robot base frame: x away from the robot ("in front of" = nearer the robot = smaller x), +y to the
-robot's left, z up. ``edges[r, i, j]`` is True when "node i <RELATIONS[r]> node j". Directional relations
-(front/behind/left/right) need both centres off each other's footprint and no support/containment between
-them. The cheap tests run over all pairs at once; footprint polygons are intersected only for the pairs that pass the z and bounding-box
-prefilters. 16 nodes, all pairs: 0.3-0.45 ms (timeit on a shared 2-vCPU Xeon VM; a table with 15 objects, or a
-tower of 16 differently turned cubes).
+World frame = robot base frame: x away from the robot ("in front of" = nearer the robot = smaller x), +y to
+the robot's left, z up. ``edges[r, i, j]`` is True when "node i <RELATIONS[r]> node j". Directional
+relations (front/behind/left/right) need both centres off each other's footprint and no support or
+containment between the two. The cheap tests run over all pairs at once; footprint polygons are intersected
+only for the pairs that pass the z and bounding-box prefilters. 16 nodes, all pairs: 0.3-0.45 ms (timeit on
+a shared 2-vCPU Xeon VM; a table with 15 objects, or a tower of 16 differently turned cubes).
 """
 
 from __future__ import annotations

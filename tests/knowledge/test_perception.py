@@ -1,0 +1,114 @@
+"""Point-cloud fusion: boxes from rendered views, the moved-object detector, id-less association."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kgm3po.envs import make_env
+from kgm3po.knowledge.perception import ObjectCloud, PerceptionConfig, PointFusion, downsample, voxel_keys
+from kgm3po.knowledge.sources import GroundTruthSource, PerceptionSource
+
+
+def test_voxel_downsample_keeps_one_point_per_voxel():
+    pts = np.array([[0.001, 0.001, 0.001], [0.004, 0.002, 0.003], [0.015, 0.0, 0.0], [-0.001, 0.0, 0.0]])
+    keys, kept = downsample(pts, 0.01)
+    assert len(keys) == 3 and np.all(np.diff(keys) > 0)
+    assert voxel_keys(pts[:1], 0.01)[0] == voxel_keys(pts[1:2], 0.01)[0]
+    cloud = ObjectCloud()
+    assert cloud.add(keys, kept) == 3
+    assert cloud.add(*downsample(pts + np.array([0.0, 0.0, 0.02]), 0.01)) == 3  # all new voxels
+    assert cloud.add(keys, kept) == 0 and len(cloud) == 6
+
+
+@pytest.fixture(scope="module")
+def cube_env():
+    env = make_env("pick-cube", "franka", obs_mode="camera+kg", randomisation="none")
+    yield env
+    env.close()
+
+
+def _target(env):
+    return env.task.cube_names[env.task.target], env.task.target_body
+
+
+def test_fused_boxes_match_ground_truth(cube_env):
+    env = cube_env
+    errs = []
+    for seed in range(5):
+        env.reset(seed=seed)
+        gt = GroundTruthSource(env, env.kg.cfg)
+        gt.bind_objects(env.kg.objects)
+        truth = gt.reset(env.kg.last_frame)
+        for name in env.task.cube_names:
+            node = env.kg.graph.node(name)
+            errs.append(np.linalg.norm(node.box.centre - truth[name].box.centre))
+            assert np.all(np.abs(node.box.extent - truth[name].box.extent) < 0.015), name
+    assert np.mean(errs) < 0.006 and np.max(errs) < 0.015
+
+
+def _teleport(env, body, delta):
+    m = env.sim.model
+    adr = m.jnt_qposadr[m.body_jntadr[body]]
+    env.sim.data.qpos[adr : adr + 3] += delta
+    env.sim.forward()
+
+
+def test_moved_cube_is_tracked_at_once(cube_env):
+    env = cube_env
+    env.reset(seed=3)
+    name, body = _target(env)
+    src: PerceptionSource = env.kg.source
+    iid = src.instances.index(name)
+    before = src.beliefs[name].box.centre.copy()
+    _teleport(env, body, np.array([0.03, -0.02, 0.0]))
+    frame = env.sim.render(env._wrist, depth=True, segmentation="objects")
+    if (frame.segmentation == iid).sum() < 10:
+        pytest.skip("target out of the wrist view for this seed")
+    src.step(frame, 1, refresh=False)
+    assert src.beliefs[name].moved
+    shift = src.beliefs[name].box.centre - before
+    assert np.allclose(shift[:2], [0.03, -0.02], atol=0.006)
+
+
+def test_seen_through_points_are_deleted():
+    fusion = PointFusion(PerceptionConfig())
+    env = make_env("pick-cube", "franka", obs_mode="camera+kg", randomisation="none")
+    try:
+        for seed in range(10):
+            env.reset(seed=seed)
+            name, body = _target(env)
+            src = env.kg.source
+            iid = src.instances.index(name)
+            if (env.kg.last_frame.segmentation == iid).sum() >= 20:
+                break
+        fusion = src.fusion
+        n0 = len(fusion.clouds[iid])
+        _teleport(env, body, np.array([0.0, 0.0, -1.0]))  # gone: the table is seen where it stood
+        frame = env.sim.render(env._wrist, depth=True, segmentation="objects")
+        out = fusion.track(src.wrist_view(frame), {iid})
+        assert iid in out.moved and iid not in out.offsets
+        assert len(fusion.clouds[iid]) < n0 / 2
+    finally:
+        env.close()
+
+
+def test_id_less_detections_associate_by_overlap_and_label():
+    fusion = PointFusion(PerceptionConfig())
+    rng = np.random.default_rng(0)
+    cube = rng.uniform(-0.02, 0.02, (300, 3)) + np.array([0.5, 0.0, 0.02])
+    red, blue = np.eye(4)[0], np.eye(4)[1]
+    assert fusion.associate(cube, red, {}, new_id=7) == 7
+    emb = {7: red}
+    assert fusion.associate(cube + np.array([0.005, 0.0, 0.0]), red, emb, new_id=8) == 7  # overlapping, same label
+    assert fusion.associate(cube + np.array([0.005, 0.0, 0.0]), blue, emb, new_id=8) == 8  # overlapping, other label
+    assert fusion.associate(cube + np.array([0.2, 0.0, 0.0]), red, emb, new_id=9) == 9  # same label, elsewhere
+
+
+def test_a_view_without_objects_changes_nothing():
+    fusion = PointFusion(PerceptionConfig())
+    from kgm3po.knowledge.perception import View
+
+    empty = View(np.full((8, 8), 5.0, np.float32), np.full((8, 8), -1, np.int32), np.eye(3), np.eye(4))
+    assert fusion.observe(empty).pixels == {} and fusion.clouds == {}
+    assert fusion.track(empty, {2}).moved == set()
