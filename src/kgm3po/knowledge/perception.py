@@ -22,9 +22,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from kgm3po.knowledge.boxes import Box, box_iou, fit_box
+from kgm3po.knowledge.kernels import gather_fresh, median_nn_by_owner, nn_distances, see_through
 
 _BITS = 19  # per axis: +-2.6 km at 1 cm voxels
 _OFFSET = 1 << (_BITS - 1)
@@ -160,12 +160,10 @@ class PointFusion:
         self.clouds: dict[int, ObjectCloud] = {}
         self._rays: dict[bytes, np.ndarray] = {}
         self._packed: tuple[tuple, np.ndarray, np.ndarray] | None = None
-        self._trees: dict[int, tuple[int, object]] = {}
 
     def clear(self) -> None:
         self.clouds.clear()
         self._packed = None
-        self._trees.clear()
 
     def _pixel_rays(self, K: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
         key = K.tobytes() + bytes(shape)
@@ -176,97 +174,55 @@ class PointFusion:
             self._rays[key] = rays
         return rays
 
-    def _quarter(self, shape: tuple[int, int]) -> np.ndarray:
-        key = b"quarter" + bytes(shape)
-        mask = self._rays.get(key)
-        if mask is None:
-            v, u = np.indices(shape)
-            mask = self._rays[key] = ((u % 2 == 0) & (v % 2 == 0)).ravel()
-        return mask
-
-    def edge_free(self, depth: np.ndarray) -> np.ndarray:
-        """Pixels in range and not on a depth discontinuity."""
-        d = depth
-        ok = d < self.cfg.max_depth
-        thr = self.cfg.edge_relative * d
-        ex = np.abs(d[:, 1:] - d[:, :-1]) > thr[:, 1:]
-        ey = np.abs(d[1:, :] - d[:-1, :]) > thr[1:, :]
-        ok[:, 1:] &= ~ex
-        ok[:, :-1] &= ~ex
-        ok[1:, :] &= ~ey
-        ok[:-1, :] &= ~ey
-        return ok
-
-    def _neighbours(self, shape: tuple[int, int]) -> np.ndarray:
-        """(4, H*W) flat indices of each pixel's 4-neighbours (the pixel itself at the border)."""
-        key = b"nbr" + bytes(shape)
-        nbr = self._rays.get(key)
-        if nbr is None:
-            h, w = shape
-            v, u = np.indices(shape)
-            flat = v * w + u
-            nbr = np.stack(
-                [
-                    np.where(u < w - 1, flat + 1, flat),
-                    np.where(u > 0, flat - 1, flat),
-                    np.where(v < h - 1, flat + w, flat),
-                    np.where(v > 0, flat - w, flat),
-                ]
-            ).reshape(4, -1)
-            self._rays[key] = nbr
-        return nbr
-
-    def edge_free_at(self, depth: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        """``edge_free`` at the flat pixel indices ``idx`` only (cheap when few pixels matter)."""
-        d = depth.ravel()
-        di = d[idx]
-        near = np.abs(d[self._neighbours(depth.shape)[:, idx]] - di) <= self.cfg.edge_relative * di
-        return near.all(axis=0) & (di < self.cfg.max_depth)
-
     def _fresh(
-        self, view: View, ok: np.ndarray | None, ids: set[int] | None
-    ) -> tuple[dict[int, int], np.ndarray, np.ndarray]:
-        """Pixel counts of every instance, and the downsampled fresh points (owner ids, points) of ``ids``
-        (None: every instance but the ignored ones)."""
-        seg = view.segmentation.ravel().astype(np.intp)
-        counts = np.bincount(seg + 1)
+        self, view: View, ids: set[int] | None, large: bool = True
+    ) -> tuple[dict[int, int], np.ndarray, np.ndarray, np.ndarray]:
+        """Pixel counts of every instance, and the downsampled fresh points (owner ids, points, voxel keys) of
+        ``ids`` (None: every instance but the ignored ones), edge pixels dropped."""
+        cfg = self.cfg
+        seg = view.segmentation.ravel()
+        counts = np.bincount(seg.astype(np.intp) + 1)
         pixels = {i - 1: int(c) for i, c in enumerate(counts) if c and i > 0}
-        wanted = {i for i, c in pixels.items() if c >= self.cfg.min_pixels and i not in self.ignore}
+        wanted = {i for i, c in pixels.items() if c >= cfg.min_pixels and i not in self.ignore}
         if ids is not None:
             wanted &= ids
+        if not large:
+            wanted = {i for i in wanted if pixels[i] <= cfg.max_pixels}
         if not wanted:
-            return pixels, np.zeros(0, np.int64), np.zeros((0, 3))
-        lut = np.zeros(len(counts), bool)
-        lut[[i + 1 for i in wanted]] = True
-        big = [i for i in wanted if pixels[i] > self.cfg.max_pixels]
-        if big:  # large surfaces (the table): a regular quarter of their pixels is plenty at 1 cm voxels
-            thin = np.zeros(len(counts), bool)
-            thin[[i + 1 for i in big]] = True
-            keep = lut[seg + 1] & ~(thin[seg + 1] & ~self._quarter(view.depth.shape))
-        else:
-            keep = lut[seg + 1]
-        if ok is not None:
-            keep &= ok.ravel()
-        flat = np.flatnonzero(keep)
-        if ok is None:
-            flat = flat[self.edge_free_at(view.depth, flat)]
-        owner = seg[flat].astype(np.int64)
-        cam = self._pixel_rays(view.K, view.depth.shape)[flat] * view.depth.ravel()[flat, None].astype(np.float64)
-        world = cam @ view.pose[:3, :3].T + view.pose[:3, 3]
-        _, first = np.unique((owner << _ID_SHIFT) | voxel_keys(world, self.cfg.voxel), return_index=True)
-        return pixels, owner[first], world[first]
+            return pixels, np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64)
+        want = np.zeros(len(counts), bool)
+        want[[i + 1 for i in wanted]] = True
+        thin = np.zeros(len(counts), bool)
+        thin[[i + 1 for i in wanted if pixels[i] > cfg.max_pixels]] = True
+        h, w = view.depth.shape
+        return (
+            pixels,
+            *gather_fresh(
+                seg,
+                view.depth.ravel(),
+                self._pixel_rays(view.K, view.depth.shape),
+                view.pose[:3, :3],
+                view.pose[:3, 3],
+                want,
+                thin,
+                w,
+                h,
+                cfg.edge_relative,
+                cfg.max_depth,
+                cfg.voxel,
+            ),
+        )
 
     # ---------------------------------------------------------------- full fusion (reset, refresh)
-    def observe(self, view: View, ids: set[int] | None = None) -> Fused:
-        """Add the points of ``ids`` (None: all) seen in this view to their clouds (new voxels only)."""
-        pixels, owner, pts = self._fresh(view, self.edge_free(view.depth), ids)
+    def observe(self, view: View, ids: set[int] | None = None, large: bool = True) -> Fused:
+        """Add the points of ``ids`` (None: all) seen in this view to their clouds (new voxels only);
+        ``large=False`` skips objects covering more than ``max_pixels`` (the table: built from the scans)."""
+        pixels, owner, pts, keys = self._fresh(view, ids, large)
         if not len(owner):
             return Fused(pixels)
         starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
         for s, e in zip(starts, np.r_[starts[1:], len(owner)], strict=True):
-            i = int(owner[s])
-            keys = voxel_keys(pts[s:e], self.cfg.voxel)
-            self.clouds.setdefault(i, ObjectCloud()).add(keys, pts[s:e])
+            self.clouds.setdefault(int(owner[s]), ObjectCloud()).add(keys[s:e], pts[s:e])
         return Fused(pixels)
 
     # ---------------------------------------------------------------- per-step tracking
@@ -287,19 +243,23 @@ class PointFusion:
         """Moved-object detection for the clouds of ``ids`` against one view (see the module docstring);
         moved clouds are shifted and get the fresh points. This runs every step."""
         cfg = self.cfg
-        pixels, owner, fresh = self._fresh(view, None, ids)
+        pixels, owner, fresh, keys = self._fresh(view, ids)
         out = Fused(pixels)
         tracked = sorted(i for i in ids if i in self.clouds and len(self.clouds[i]))
         if not tracked:
             return out
-        gone = self._seen_through(view, tracked)
-        for i in tracked:
-            f = fresh[owner == i]
+        pts, own = self._pack(tracked)
+        gone = self._seen_through(view, tracked, pts, own)
+        d0, n_fresh = median_nn_by_owner(fresh, owner, pts, own, np.array(tracked, np.int64))
+        for j, i in enumerate(tracked):
             cloud = self.clouds[i]
-            offset = self._offset(i, f, gone[i]) if len(f) >= cfg.min_points else None
+            offset = None
+            if n_fresh[j] >= cfg.min_points and d0[j] > cfg.voxel:  # not lying on the stored cloud: moved?
+                mine = owner == i
+                offset = self._offset(i, fresh[mine], float(d0[j]), gone[i])
             if offset is not None:
                 cloud.translate(offset, cfg.voxel)
-                cloud.add(voxel_keys(f, cfg.voxel), f)
+                cloud.add(keys[mine], fresh[mine])
                 cloud.shifted = True
                 out.offsets[i] = offset
                 out.moved.add(i)
@@ -309,49 +269,47 @@ class PointFusion:
                 out.moved.add(i)
         return out
 
-    def _seen_through(self, view: View, tracked: list[int]) -> dict[int, np.ndarray]:
-        """Per tracked cloud, the mask of its points that project onto pixels whose depth lies clearly behind
-        them (free space now), from one projection of all tracked clouds."""
+    def _seen_through(self, view: View, tracked: list[int], pts: np.ndarray, own: np.ndarray) -> dict[int, np.ndarray]:
+        """Per tracked cloud, the mask of its points (``pts`` / owner ids ``own``, all tracked clouds packed)
+        that project onto pixels whose depth lies clearly behind them (free space now)."""
         cfg = self.cfg
-        pts, own = self._pack(tracked)
-        R, t = view.pose[:3, :3], view.pose[:3, 3]
-        cam = (pts - t) @ R
-        z = cam[:, 2]
         h, w = view.depth.shape
-        zs = np.where(z > 1e-3, z, 1.0)
-        u = np.rint(view.K[0, 0] * cam[:, 0] / zs + view.K[0, 2]).astype(np.int64)
-        v = np.rint(view.K[1, 1] * cam[:, 1] / zs + view.K[1, 2]).astype(np.int64)
-        inside = (z > 1e-3) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-        idx = np.where(inside, v * w + u, 0)
-        obs = view.depth.ravel()[idx]
-        gone = inside & self.edge_free_at(view.depth, idx) & (obs > z + cfg.see_through_margin + 0.02 * z)
+        gone = see_through(
+            pts,
+            view.depth.ravel(),
+            view.K,
+            view.pose[:3, :3],
+            view.pose[:3, 3],
+            w,
+            h,
+            cfg.see_through_margin,
+            cfg.edge_relative,
+            cfg.max_depth,
+        )
         return {i: gone[own == i] for i in tracked}
 
-    def _offset(self, i: int, fresh: np.ndarray, gone: np.ndarray) -> np.ndarray | None:
+    def _offset(self, i: int, fresh: np.ndarray, d0: float, gone: np.ndarray) -> np.ndarray | None:
         """Rigid offset of object ``i`` if the fresh points say it moved, else None.
 
-        Fresh points lying on the stored cloud (median nearest-neighbour distance within a voxel) mean it
-        stayed. Otherwise two translations are tried: a translation-only ICP (nearest neighbours in a KD-tree
-        of the cloud; good along surface normals, e.g. a drawer sliding out) and the shift between the fresh
-        and stored extents (x-y centres and tops; good for small objects seen from above sliding on the
-        table, where ICP slides poorly). The better-aligning one counts when it exceeds ``move_threshold``
-        and at least halves the residual; when neither explains the view but the object is seen clear of
-        where it was stored (its stored points seen through, or its bounds apart), the extents shift counts.
+        Called when the fresh points do not lie on the stored cloud (median nearest-neighbour distance ``d0``
+        above a voxel; within it the object stayed). Two translations are tried: a translation-only ICP
+        (nearest neighbours in the cloud; good along surface normals, e.g. a drawer sliding out) and the
+        shift between the fresh and stored extents (x-y centres and tops; good for small objects seen from
+        above sliding on the table, where ICP slides poorly). The better-aligning one counts when it exceeds
+        ``move_threshold`` and at least halves the residual; when neither explains the view but the object
+        is seen clear of where it was stored (its stored points seen through, or its bounds apart), the
+        extents shift counts.
         """
         cfg = self.cfg
-        tree = self._tree(i)
-        d0 = float(np.median(tree.query(fresh)[0]))
-        if d0 <= cfg.voxel:
-            return None
         stored = self.clouds[i].points
         icp = np.zeros(3)
         for _ in range(cfg.icp_iterations):
-            _, nn = tree.query(fresh - icp)
+            _, nn = nn_distances(fresh - icp, stored)
             icp = icp + np.median(fresh - icp - stored[nn], axis=0)
         lo, hi = stored.min(axis=0), stored.max(axis=0)
         flo, fhi = fresh.min(axis=0), fresh.max(axis=0)
         extents = np.r_[0.5 * (flo[:2] + fhi[:2] - lo[:2] - hi[:2]), fhi[2] - hi[2]]
-        residual = [float(np.median(tree.query(fresh - c)[0])) for c in (icp, extents)]
+        residual = [float(np.median(nn_distances(fresh - c, stored)[0])) for c in (icp, extents)]
         best = int(np.argmin(residual))
         offset = (icp, extents)[best]
         if np.linalg.norm(offset) <= cfg.move_threshold:
@@ -360,13 +318,6 @@ class PointFusion:
             return offset
         apart = np.max(np.maximum(flo - hi, lo - fhi)) > cfg.move_threshold
         return extents if apart or gone.sum() >= cfg.min_points else None
-
-    def _tree(self, i: int) -> cKDTree:
-        cloud = self.clouds[i]
-        cached = self._trees.get(i)
-        if cached is None or cached[0] != cloud.version:
-            cached = self._trees[i] = (cloud.version, cKDTree(cloud.points))
-        return cached[1]
 
     # ---------------------------------------------------------------- id-less detections
     def associate(

@@ -46,6 +46,7 @@ class GraphSource(ABC):
         self.robot_id = scene.instance_id("robot")
         self.beliefs: dict[str, Belief] = {}
         self.movable: set[int] = set()
+        self._intrinsics: dict[tuple, np.ndarray] = {}
 
     def bind_objects(self, objects: dict[str, Any]) -> None:
         """The task's objects for this episode (labels, affordances)."""
@@ -77,7 +78,11 @@ class GraphSource(ABC):
             frame = sim.render(cam, rgb=False, depth=True, segmentation="objects")
             frame.depth = self.env.events.observe("depth", frame.depth)
         h, w = frame.depth.shape
-        return View(frame.depth, frame.segmentation, intrinsics(sim.model, cam, w, h), camera_pose(sim.data, cam))
+        key = (cam, w, h, float(sim.model.cam_fovy[cam]))  # the fov is randomised per episode
+        K = self._intrinsics.get(key)
+        if K is None:
+            K = self._intrinsics[key] = intrinsics(sim.model, cam, w, h)
+        return View(frame.depth, frame.segmentation, K, camera_pose(sim.data, cam))
 
 
 class PerceptionSource(GraphSource):
@@ -108,8 +113,8 @@ class PerceptionSource(GraphSource):
             belief.box = Box(belief.box.centre + offset, belief.box.extent, belief.box.yaw)
         for i in fused.moved:
             self.beliefs[self.instances[i]].moved = True
-        if refresh:
-            self.fusion.observe(view)
+        if refresh:  # static objects fused too; surfaces filling the view (the table) were built from the scans
+            self.fusion.observe(view, large=False)
             for i, cloud in self.fusion.clouds.items():
                 name = self.instances[i]
                 if name not in self.beliefs:

@@ -1,0 +1,153 @@
+"""Compiled inner loops of the per-step perception update (numba, cached on disk after the first call).
+
+Written by hand because they run every env step on a 64x64 view and numpy's per-call overhead (~2 us per
+operation on small arrays) dominated: gathering the fresh points of the tracked objects, the see-through
+test of stored points, and nearest-neighbour queries for the moved-object test.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_BITS = 19
+_OFFSET = 1 << (_BITS - 1)
+_ID_SHIFT = 3 * _BITS
+
+
+@njit(cache=True)
+def _edge_free(d: np.ndarray, i: int, w: int, h: int, rel: float, max_depth: float) -> bool:
+    di = d[i]
+    if not di < max_depth:
+        return False
+    thr = rel * di
+    u = i % w
+    if u < w - 1 and abs(d[i + 1] - di) > thr:
+        return False
+    if u > 0 and abs(d[i - 1] - di) > thr:
+        return False
+    if i + w < w * h and abs(d[i + w] - di) > thr:
+        return False
+    return not (i >= w and abs(d[i - w] - di) > thr)
+
+
+@njit(cache=True)
+def gather_fresh(
+    seg: np.ndarray,
+    depth: np.ndarray,
+    rays: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    want: np.ndarray,
+    thin: np.ndarray,
+    w: int,
+    h: int,
+    rel: float,
+    max_depth: float,
+    voxel: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Owner ids, world points and voxel keys, one per (owner, voxel), of the edge-free pixels whose id
+    ``want``s them (``want`` / ``thin`` are indexed by id + 1; ``thin`` ids keep only even rows and columns),
+    sorted by owner, then voxel key."""
+    n = seg.shape[0]
+    owner = np.empty(n, np.int64)
+    pts = np.empty((n, 3))
+    keys = np.empty(n, np.int64)
+    k = 0
+    for i in range(n):
+        s = seg[i] + 1
+        if s <= 0 or s >= want.shape[0] or not want[s]:
+            continue
+        if thin[s] and ((i % w) % 2 or (i // w) % 2):
+            continue
+        if not _edge_free(depth, i, w, h, rel, max_depth):
+            continue
+        d = depth[i]
+        cx, cy, cz = rays[i, 0] * d, rays[i, 1] * d, d
+        for a in range(3):
+            pts[k, a] = R[a, 0] * cx + R[a, 1] * cy + R[a, 2] * cz + t[a]
+        key = np.int64(s - 1) << _ID_SHIFT
+        for a in range(3):
+            q = np.int64(np.floor(pts[k, a] / voxel)) + _OFFSET
+            key |= q << (_BITS * (2 - a))
+        keys[k] = key
+        owner[k] = s - 1
+        k += 1
+    order = np.argsort(keys[:k], kind="mergesort")
+    keep = np.empty(k, np.int64)
+    m = 0
+    for j in range(k):
+        if j == 0 or keys[order[j]] != keys[order[j - 1]]:
+            keep[m] = order[j]
+            m += 1
+    sel = keep[:m]
+    return owner[sel], pts[sel], keys[sel] & ((np.int64(1) << _ID_SHIFT) - 1)
+
+
+@njit(cache=True)
+def see_through(
+    pts: np.ndarray,
+    depth: np.ndarray,
+    K: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    w: int,
+    h: int,
+    margin: float,
+    rel: float,
+    max_depth: float,
+) -> np.ndarray:
+    """Stored points that project onto edge-free pixels whose depth lies clearly behind them."""
+    out = np.zeros(pts.shape[0], np.bool_)
+    for j in range(pts.shape[0]):
+        dx, dy, dz = pts[j, 0] - t[0], pts[j, 1] - t[1], pts[j, 2] - t[2]
+        x = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
+        y = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+        z = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+        if z <= 1e-3:
+            continue
+        u = int(np.rint(K[0, 0] * x / z + K[0, 2]))
+        v = int(np.rint(K[1, 1] * y / z + K[1, 2]))
+        if u < 0 or u >= w or v < 0 or v >= h:
+            continue
+        i = v * w + u
+        if _edge_free(depth, i, w, h, rel, max_depth) and depth[i] > z + margin + 0.02 * z:
+            out[j] = True
+    return out
+
+
+@njit(cache=True)
+def nn_distances(query: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Brute-force nearest neighbour of each query point in ``ref`` (distances, indices)."""
+    n = query.shape[0]
+    dist = np.empty(n)
+    idx = np.empty(n, np.int64)
+    for i in range(n):
+        best, arg = np.inf, 0
+        for j in range(ref.shape[0]):
+            d = 0.0
+            for a in range(3):
+                e = query[i, a] - ref[j, a]
+                d += e * e
+            if d < best:
+                best, arg = d, j
+        dist[i], idx[i] = np.sqrt(best), arg
+    return dist, idx
+
+
+@njit(cache=True)
+def median_nn_by_owner(
+    fresh: np.ndarray, fresh_owner: np.ndarray, stored: np.ndarray, stored_owner: np.ndarray, owners: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each id in ``owners``: the median distance from its fresh points to its nearest stored point
+    (inf when it has no fresh or stored points), and its fresh-point count."""
+    k = owners.shape[0]
+    med = np.full(k, np.inf)
+    count = np.zeros(k, np.int64)
+    for o in range(k):
+        f = fresh[fresh_owner == owners[o]]
+        s = stored[stored_owner == owners[o]]
+        count[o] = f.shape[0]
+        if f.shape[0] and s.shape[0]:
+            med[o] = np.median(nn_distances(f, s)[0])
+    return med, count
