@@ -141,6 +141,30 @@ def build_parser() -> argparse.ArgumentParser:
     ge.add_argument("--json", action="store_true")
     _graph_args(ge)
 
+    from kgm3po.agents import AGENTS
+
+    tr = sub.add_parser("train", help="train an agent; writes a run directory (config, CSV, TensorBoard, checkpoints)")
+    tr.add_argument("--task", type=_choice("task", [*TASKS, "all"]), default="pick-cube", help="a task id or all")
+    tr.add_argument("--robot", type=_choice("robot", list(ROBOTS)), default="franka")
+    tr.add_argument("--agent", type=_choice("agent", list(AGENTS)), default="kg-m3po")
+    tr.add_argument("--steps", type=_positive("--steps"), default=20_000, help="env-step budget")
+    tr.add_argument("--num-envs", type=_positive("--num-envs"), default=8)
+    tr.add_argument("--workers", type=int, default=None, help="env worker processes (default: one per core)")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--eval-every", type=_positive("--eval-every"), default=10_000)
+    tr.add_argument("--eval-episodes", type=_positive("--eval-episodes"), default=10)
+    tr.add_argument("--final-eval-episodes", type=_positive("--final-eval-episodes"), default=50)
+    tr.add_argument("--checkpoint-every", type=_positive("--checkpoint-every"), default=5_000)
+    tr.add_argument("--randomisation", type=_choice("randomisation preset", ["default", "none"]), default="default")
+    tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="agent setting, e.g. planner=false")
+    tr.add_argument("--no-video", action="store_true")
+    tr.add_argument("--out", type=Path, default=None, help="run directory (default runs/<agent>-<task>-<robot>-<time>)")
+    tr.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
+    ev = sub.add_parser("eval", help="evaluate a run's newest checkpoint (deterministic policy)")
+    ev.add_argument("--run", type=Path, required=True)
+    ev.add_argument("--episodes", type=_positive("--episodes"), default=50)
+    ev.add_argument("--json", action="store_true")
+
     g = sub.add_parser("embed-goals", help="rebuild the shipped goal-embedding table from every task's templates")
     g.add_argument("--out", type=Path, default=None)
     return parser
@@ -260,6 +284,79 @@ def _cmd_graph_eval(args: argparse.Namespace) -> None:
         print(f"  {name:12s} precision {row['precision']}  recall {row['recall']}  (support {row['support']})")
 
 
+def _agent_settings(pairs: list[str]) -> dict:
+    out: dict = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        if not sep:
+            raise UsageError(f"--set needs KEY=VALUE, got {pair!r}")
+        try:
+            out[key] = json.loads(raw.lower() if raw.lower() in ("true", "false") else raw)
+        except json.JSONDecodeError:
+            out[key] = raw
+    return out
+
+
+def _cmd_train(args: argparse.Namespace) -> None:
+    from kgm3po.train.trainer import TrainConfig, train
+
+    if args.workers is not None and not 0 <= args.workers <= args.num_envs:
+        raise UsageError(f"--workers must be in 0..{args.num_envs}, got {args.workers}")
+    if args.resume and args.out is None:
+        raise UsageError("--resume needs --out RUN_DIR (the run to continue)")
+    cfg = TrainConfig(
+        task=args.task,
+        robot=args.robot,
+        agent=args.agent,
+        steps=args.steps,
+        num_envs=args.num_envs,
+        workers=args.workers,
+        seed=args.seed,
+        eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes,
+        final_eval_episodes=args.final_eval_episodes,
+        checkpoint_every=args.checkpoint_every,
+        randomisation=args.randomisation,
+        video=not args.no_video,
+        agent_config=_agent_settings(args.set),
+    )
+    run = train(cfg, out=args.out, resume=args.resume)
+    summary = json.loads((run / "eval.json").read_text())
+    print(
+        f"{cfg.agent} on {cfg.task} / {cfg.robot}: {summary['step']} env steps, final success "
+        f"{summary['success_rate']:.2f}, normalised score {summary['normalized_score']:.0f} "
+        f"({cfg.final_eval_episodes} episodes per task)"
+    )
+    print(f"results in {run}: metrics.csv, eval.json, eval.mp4, tensorboard/, checkpoints/")
+
+
+def _cmd_eval(args: argparse.Namespace) -> None:
+    from kgm3po.train.evaluate import evaluate_agent
+    from kgm3po.train.trainer import load_run
+
+    cfg, agent = load_run(args.run)
+    res = {
+        t: evaluate_agent(agent, t, cfg.robot, args.episodes, cfg.obs, {"randomisation": cfg.randomisation})
+        for t in cfg.tasks
+    }
+    out = {
+        "run": str(args.run),
+        "episodes": args.episodes,
+        "success_rate": sum(r["success_rate"] for r in res.values()) / len(res),
+        "mean_return": sum(r["mean_return"] for r in res.values()) / len(res),
+        "normalized_score": sum(r["normalized_score"] for r in res.values()) / len(res),
+        "tasks": res,
+    }
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for r in res.values():
+            print(
+                f"{r['env_id']}: success {r['success_rate']:.2f}, return {r['mean_return']:.2f}, "
+                f"score {r['normalized_score']:.0f}"
+            )
+
+
 def _cmd_embed_goals(args: argparse.Namespace) -> None:
     from kgm3po.envs.language import encode_with_model, shipped_table_path, write_table
 
@@ -280,6 +377,8 @@ COMMANDS = {
     "embed-goals": _cmd_embed_goals,
     "graph": _cmd_graph,
     "graph-eval": _cmd_graph_eval,
+    "train": _cmd_train,
+    "eval": _cmd_eval,
 }
 
 

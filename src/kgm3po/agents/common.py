@@ -1,0 +1,107 @@
+"""Pieces the agents share: MLPs, SimNorm, symlog two-hot regression, Gaussian policy heads, schedules."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import nn
+
+
+def mlp(inp: int, hidden: int, out: int, layers: int = 2, out_act: nn.Module | None = None) -> nn.Sequential:
+    """``layers`` x (Linear -> LayerNorm -> Mish), then a Linear to ``out`` (TD-MPC2's layer recipe)."""
+    mods: list[nn.Module] = []
+    d = inp
+    for _ in range(layers):
+        mods += [nn.Linear(d, hidden), nn.LayerNorm(hidden), nn.Mish()]
+        d = hidden
+    mods.append(nn.Linear(d, out))
+    if out_act is not None:
+        mods.append(out_act)
+    return nn.Sequential(*mods)
+
+
+class SimNorm(nn.Module):
+    """Softmax over groups of ``group`` latent dimensions (simplicial normalisation)."""
+
+    def __init__(self, group: int = 8) -> None:
+        super().__init__()
+        self.group = group
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        shape = x.shape
+        return F.softmax(x.view(*shape[:-1], -1, self.group), dim=-1).view(shape)
+
+
+def symlog(x: torch.Tensor) -> torch.Tensor:
+    return torch.sign(x) * torch.log1p(x.abs())
+
+
+def symexp(x: torch.Tensor) -> torch.Tensor:
+    return torch.sign(x) * torch.expm1(x.abs())
+
+
+class TwoHot(nn.Module):
+    """Two-hot regression over ``bins`` evenly spaced bins in symlog space on [vmin, vmax]."""
+
+    def __init__(self, bins: int = 101, vmin: float = -10.0, vmax: float = 10.0) -> None:
+        super().__init__()
+        self.bins, self.vmin, self.vmax = bins, vmin, vmax
+        self.register_buffer("support", torch.linspace(vmin, vmax, bins), persistent=False)
+
+    def target(self, y: torch.Tensor) -> torch.Tensor:
+        """(…,) values -> (…, bins) two-hot probabilities of symlog(y)."""
+        x = symlog(y).clamp(self.vmin, self.vmax)
+        pos = (x - self.vmin) / (self.vmax - self.vmin) * (self.bins - 1)
+        lo = pos.floor().long().clamp(0, self.bins - 1)
+        hi = (lo + 1).clamp(max=self.bins - 1)
+        w_hi = pos - lo.float()
+        out = torch.zeros(*y.shape, self.bins, device=y.device)
+        out.scatter_(-1, lo.unsqueeze(-1), (1 - w_hi).unsqueeze(-1))
+        out.scatter_add_(-1, hi.unsqueeze(-1), w_hi.unsqueeze(-1))
+        return out
+
+    def value(self, logits: torch.Tensor) -> torch.Tensor:
+        """(…, bins) logits -> (…,) expected value, back from symlog space."""
+        return symexp((F.softmax(logits, -1) * self.support).sum(-1))
+
+    def loss(self, logits: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Cross-entropy against the two-hot target, per element."""
+        return -(self.target(y) * F.log_softmax(logits, -1)).sum(-1)
+
+
+def gaussian_log_prob(action: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """Sum over action dimensions of the diagonal Gaussian log-density."""
+    var = torch.exp(2 * log_std)
+    return (-((action - mean) ** 2) / (2 * var) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+def gaussian_entropy(log_std: torch.Tensor) -> torch.Tensor:
+    return (log_std + 0.5 * math.log(2 * math.pi * math.e)).sum(-1)
+
+
+def linear_schedule(start: float, end: float, fraction: float, progress: float) -> float:
+    """``start`` -> ``end`` linearly over the first ``fraction`` of training (``progress`` in [0, 1])."""
+    if fraction <= 0:
+        return end
+    return start + (end - start) * min(progress / fraction, 1.0)
+
+
+class RunningScale:
+    """Exponential moving average of the mean absolute value of a signal (for the exploration bonus)."""
+
+    def __init__(self, decay: float = 0.99) -> None:
+        self.decay, self.value, self.initialised = decay, 1.0, False
+
+    def update(self, x: torch.Tensor) -> float:
+        m = float(x.abs().mean())
+        self.value = m if not self.initialised else self.decay * self.value + (1 - self.decay) * m
+        self.initialised = True
+        return self.value
+
+    def state_dict(self) -> dict:
+        return {"value": self.value, "initialised": self.initialised}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.value, self.initialised = float(state["value"]), bool(state["initialised"])

@@ -1,0 +1,280 @@
+"""M3PO and KG-M3PO (DESIGN §7).
+
+From the M3PO paper (Narendra, Makarov, Panov, 2025; public description only, no official code): an implicit
+world model (no observation reconstruction), hybrid exploration combining model-based planning with a
+model-free uncertainty bonus equal to the gap between model-based and model-free value estimates, a
+trust-region (PPO) policy update, and multi-task learning through task embeddings.
+
+Defined by this project (the paper gives no code): the world model of ``world_model.py`` (TD-MPC2-style
+SimNorm latent, two-hot symlog reward / value heads) on the fused state; collection with an MPPI plan
+(``planner.py``, policy prior) with probability ``p_plan`` annealed to 0, otherwise a policy sample; the stored
+log-probability is that of the executed action under the current policy, planner actions included; the bonus
+``b = |Q_MB - Q_MF|`` with ``Q_MF = r + gamma (1 - d) V(h(s'))`` and ``Q_MB = R(z, a) + gamma (1 - d) V(d(z, a))``,
+divided by a running scale, clipped to [0, b_max] and added with weight beta (annealed to 0) to the reward of
+the policy's advantages only; losses = PPO clipped surrogate on GAE advantages + value (two-hot CE against
+GAE returns) - entropy + world-model losses (multi-step latent consistency with rho-discount, reward CE), all
+back-propagated into the shared encoder — and so, for KG-M3PO (``obs="camera+kg"``), into the scene-graph GNN.
+Minibatches are whole env sequences, so the multi-step losses see consecutive steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from kgm3po.agents.common import RunningScale, TwoHot, gaussian_entropy, gaussian_log_prob, linear_schedule
+from kgm3po.agents.planner import PlannerConfig, plan
+from kgm3po.agents.rollout import Rollout, index
+from kgm3po.agents.world_model import WorldModel, model_size
+from kgm3po.models import EncoderConfig
+
+
+@dataclass(frozen=True)
+class M3POConfig:
+    """Hyperparameters (PPO defaults from CleanRL / rsl_rl, world-model weights from TD-MPC2)."""
+
+    size: str = "small"
+    """World-model size preset: tiny, small, base."""
+    rollout: int = 32
+    """Steps per env per update (T)."""
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip: float = 0.2
+    """PPO ratio clip."""
+    epochs: int = 2
+    """Passes over each rollout (2 rather than PPO's usual 4-10: the image encoder's backward pass dominates
+    a 2-core CPU budget)."""
+    minibatches: int = 4
+    """Minibatches per pass (split by env, so each holds whole sequences)."""
+    lr: float = 3e-4
+    max_grad_norm: float = 0.5
+    value_coef: float = 0.5
+    entropy_coef: float = 1e-3
+    log_std_init: float = -0.5
+    planner: bool = True
+    """Ablation switch: MPPI planning during collection."""
+    p_plan_start: float = 0.5
+    """Probability of executing the planner's action at the start ..."""
+    p_plan_end: float = 0.0
+    """... annealed linearly to this ..."""
+    p_plan_fraction: float = 0.5
+    """... over this fraction of the budget."""
+    plan: PlannerConfig = field(default_factory=PlannerConfig)
+    bonus: bool = True
+    """Ablation switch: the |Q_MB - Q_MF| exploration bonus."""
+    beta_start: float = 0.1
+    beta_end: float = 0.0
+    beta_fraction: float = 0.5
+    bonus_max: float = 2.0
+    world_model_loss: bool = True
+    """Ablation switch: consistency and reward losses."""
+    model_horizon: int = 3
+    """Steps of the multi-step consistency / reward loss."""
+    rho: float = 0.5
+    """Per-step discount of the multi-step losses."""
+    consistency_coef: float = 20.0
+    reward_coef: float = 0.1
+
+
+class M3PO:
+    """The agent: acts for a batch of envs, learns from full rollouts."""
+
+    name = "m3po"
+
+    def __init__(self, obs_space: gym.spaces.Dict, action_dim: int, num_tasks: int, cfg: M3POConfig) -> None:
+        self.cfg = cfg
+        use_graph = "graph" in obs_space.spaces
+        self.bins = TwoHot()
+        self.model = WorldModel(
+            obs_space,
+            action_dim,
+            num_tasks,
+            model_size(cfg.size),
+            EncoderConfig(use_graph=use_graph),
+            self.bins,
+            cfg.log_std_init,
+        )
+        self.optim = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
+        self.bonus_scale = RunningScale()
+        self.action_dim = action_dim
+        self.progress = 0.0
+
+    # ---------------------------------------------------------------- schedules
+    @property
+    def p_plan(self) -> float:
+        c = self.cfg
+        return linear_schedule(c.p_plan_start, c.p_plan_end, c.p_plan_fraction, self.progress) if c.planner else 0.0
+
+    @property
+    def beta(self) -> float:
+        c = self.cfg
+        return linear_schedule(c.beta_start, c.beta_end, c.beta_fraction, self.progress) if c.bonus else 0.0
+
+    # ---------------------------------------------------------------- acting
+    @torch.no_grad()
+    def act(
+        self, obs: dict[str, torch.Tensor], deterministic: bool = False, rng: np.random.Generator | None = None
+    ) -> tuple[np.ndarray, dict[str, torch.Tensor]]:
+        """(actions (N, A) in [-1, 1], extras for the rollout: log-probability under the policy, value, latent)."""
+        z, e = self.model.encode(obs)
+        mean, log_std = self.model.policy(z, e)
+        if deterministic:
+            action = mean
+        else:
+            action = (mean + log_std.exp() * torch.randn_like(mean)).clamp(-1, 1)
+            if self.p_plan > 0:
+                rng = rng or np.random.default_rng()
+                use = torch.as_tensor(rng.random(len(z)) < self.p_plan)
+                if use.any():
+                    action[use] = plan(self.model, z[use], e[use], self.cfg.plan, self.cfg.gamma)
+        logp = gaussian_log_prob(action, mean, log_std)
+        extras = {"logprob": logp, "value": self.model.value(z, e), "latent": z}
+        return action.numpy().astype(np.float64), extras
+
+    # ---------------------------------------------------------------- learning
+    def update(self, ro: Rollout) -> dict[str, float]:
+        c = self.cfg
+        T, N = ro.T, ro.N
+        with torch.no_grad():
+            z, zn = self._latents(ro)
+            e = self.model.task(_merge(ro.obs))
+            a = ro.actions.reshape(T * N, -1)
+            v_next = self.model.value(zn, e).view(T, N)
+            alive = 1.0 - ro.terminated
+            q_mf = ro.rewards + c.gamma * alive * v_next
+            q_mb = self.model.reward(z, a, e).view(T, N) + c.gamma * alive * self.model.value(
+                self.model.next(z, a, e), e
+            ).view(T, N)
+            gap = (q_mb - q_mf).abs()
+            scale = self.bonus_scale.update(gap)
+            bonus = (gap / max(scale, 1e-6)).clamp(0.0, c.bonus_max)
+            values = ro.extras["value"]
+            adv = _gae(ro.rewards + self.beta * bonus, values, v_next, ro.terminated, ro.truncated, c)
+            returns = _gae(ro.rewards, values, v_next, ro.terminated, ro.truncated, c) + values
+        stats: dict[str, list[float]] = {}
+        envs_per_mb = max(N // c.minibatches, 1)
+        for _ in range(c.epochs):
+            perm = torch.randperm(N)
+            for start in range(0, N, envs_per_mb):
+                idx = perm[start : start + envs_per_mb]
+                loss, parts = self._loss(ro, idx, adv[:, idx], returns[:, idx])
+                self.optim.zero_grad(set_to_none=True)
+                loss.backward()
+                parts["grad_norm"] = float(nn.utils.clip_grad_norm_(self.model.parameters(), c.max_grad_norm))
+                self.optim.step()
+                for k, v in parts.items():
+                    stats.setdefault(k, []).append(v)
+        out = {k: float(np.mean(v)) for k, v in stats.items()}
+        out.update(bonus=float(bonus.mean()), beta=self.beta, p_plan=self.p_plan, value_gap=float(gap.mean()))
+        return out
+
+    def _latents(self, ro: Rollout) -> tuple[torch.Tensor, torch.Tensor]:
+        """(T*N, L) latents of the observations (stored at act time, same parameters) and of the true next
+        observations: the next step's latent within an episode, freshly encoded at episode ends and for the
+        rollout's last step."""
+        z = ro.extras["latent"]
+        zn = torch.empty_like(z)
+        zn[:-1] = z[1:]
+        need = (ro.terminated + ro.truncated) > 0
+        need[-1] = True
+        t, n = need.nonzero(as_tuple=True)
+        zn[t, n] = self.model.encode(index(ro.next_obs, (t, n)))[0]
+        return z.reshape(ro.T * ro.N, -1), zn.reshape(ro.T * ro.N, -1)
+
+    def _loss(
+        self, ro: Rollout, idx: torch.Tensor, adv: torch.Tensor, returns: torch.Tensor
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        c = self.cfg
+        T, n = ro.T, len(idx)
+        obs = _merge(index(ro.obs, (slice(None), idx)))
+        z, e = self.model.encode(obs)
+        mean, log_std = self.model.policy(z, e)
+        actions = ro.actions[:, idx].reshape(T * n, -1)
+        logp = gaussian_log_prob(actions, mean, log_std)
+        ratio = (logp - ro.extras["logprob"][:, idx].reshape(-1)).exp()
+        a = adv.reshape(-1)
+        a = (a - a.mean()) / (a.std() + 1e-8)
+        pg = -torch.min(ratio * a, ratio.clamp(1 - c.clip, 1 + c.clip) * a).mean()
+        v_loss = self.bins.loss(self.model.value_logits(z, e), returns.reshape(-1)).mean()
+        entropy = gaussian_entropy(log_std).mean()
+        loss = pg + c.value_coef * v_loss - c.entropy_coef * entropy
+        parts = {"policy_loss": pg.item(), "value_loss": v_loss.item(), "entropy": entropy.item()}
+        parts["approx_kl"] = ((ratio - 1) - ratio.log()).mean().item()
+        parts["clip_frac"] = ((ratio - 1).abs() > c.clip).float().mean().item()
+        if c.world_model_loss:
+            wm, cons, rew = self._world_model_loss(ro, idx, z.view(T, n, -1), e.view(T, n, -1))
+            loss = loss + wm
+            parts.update(consistency_loss=cons, reward_loss=rew)
+        return loss, parts
+
+    def _world_model_loss(
+        self, ro: Rollout, idx: torch.Tensor, z: torch.Tensor, e: torch.Tensor
+    ) -> tuple[torch.Tensor, float, float]:
+        """Multi-step latent consistency (targets: the stop-gradient latents of the next observations in the
+        same sequence) and reward prediction, rho-discounted, masked after episode ends."""
+        c = self.cfg
+        T = z.shape[0]
+        H = min(c.model_horizon, T - 1)
+        done = (ro.terminated[:, idx] + ro.truncated[:, idx]).clamp(max=1.0)
+        actions, rewards = ro.actions[:, idx], ro.rewards[:, idx]
+        zp = z[: T - H]
+        alive = torch.ones(T - H, z.shape[1])
+        cons = torch.zeros(())
+        rew = torch.zeros(())
+        for k in range(H):
+            a = actions[k : T - H + k]
+            ek = e[k : T - H + k]
+            r_logits = self.model.reward_logits(zp, a, ek)
+            rew = rew + c.rho**k * (alive * self.bins.loss(r_logits, rewards[k : T - H + k])).mean()
+            alive = alive * (1.0 - done[k : T - H + k])  # the next latent exists only within the episode
+            zp = self.model.next(zp, a, ek)
+            target = z[k + 1 : T - H + k + 1].detach()
+            cons = cons + c.rho**k * (alive * ((zp - target) ** 2).mean(-1)).mean()
+        loss = c.consistency_coef * cons / H + c.reward_coef * rew / H
+        return loss, (cons / H).item(), (rew / H).item()
+
+    # ---------------------------------------------------------------- state
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "model": self.model.state_dict(),
+            "optim": self.optim.state_dict(),
+            "bonus_scale": self.bonus_scale.state_dict(),
+            "config": asdict(self.cfg),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(state["model"])
+        self.optim.load_state_dict(state["optim"])
+        self.bonus_scale.load_state_dict(state["bonus_scale"])
+
+
+def _merge(obs: Any) -> Any:
+    """(T, N, …) -> (T*N, …) through nested dicts."""
+    if isinstance(obs, dict):
+        return {k: _merge(v) for k, v in obs.items()}
+    return obs.reshape(-1, *obs.shape[2:])
+
+
+def _gae(
+    rewards: torch.Tensor,
+    values: torch.Tensor,
+    next_values: torch.Tensor,
+    terminated: torch.Tensor,
+    truncated: torch.Tensor,
+    c: M3POConfig,
+) -> torch.Tensor:
+    """GAE advantages; ``next_values`` are V of the true next observations (so truncation bootstraps)."""
+    T = rewards.shape[0]
+    adv = torch.zeros_like(rewards)
+    last = torch.zeros_like(rewards[0])
+    for t in reversed(range(T)):
+        delta = rewards[t] + c.gamma * (1 - terminated[t]) * next_values[t] - values[t]
+        cont = 1 - torch.clamp(terminated[t] + truncated[t], max=1.0)
+        last = delta + c.gamma * c.gae_lambda * cont * last
+        adv[t] = last
+    return adv

@@ -1,0 +1,93 @@
+"""On-policy rollout storage: T steps of N envs, observations as nested dicts of tensors."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+
+def _alloc(sample: Any, T: int) -> Any:
+    if isinstance(sample, dict):
+        return {k: _alloc(v, T) for k, v in sample.items()}
+    t = torch.as_tensor(np.asarray(sample))
+    return torch.zeros((T, *t.shape), dtype=t.dtype)
+
+
+def _leaves(obs: Any):
+    if isinstance(obs, dict):
+        for v in obs.values():
+            yield from _leaves(v)
+    else:
+        yield obs
+
+
+def _write(store: Any, t: int, value: Any, env: int | None = None) -> None:
+    """``store[t] = value`` (a batch), or ``store[t, env] = value`` (one env's observation)."""
+    if isinstance(store, dict):
+        for k in store:
+            _write(store[k], t, value[k], env)
+        return
+    v = torch.as_tensor(np.asarray(value))
+    if env is None:
+        store[t] = v
+    else:
+        store[t, env] = v
+
+
+def index(obs: Any, idx: Any) -> Any:
+    """``obs[idx]`` through nested dicts."""
+    if isinstance(obs, dict):
+        return {k: index(v, idx) for k, v in obs.items()}
+    return obs[idx]
+
+
+def flatten(obs: Any) -> Any:
+    """Merge the two leading (time, env) dimensions."""
+    if isinstance(obs, dict):
+        return {k: flatten(v) for k, v in obs.items()}
+    return obs.reshape(-1, *obs.shape[2:])
+
+
+class Rollout:
+    """``obs[t]``, the action taken, the agent's per-step ``extras`` (log-probability, value, latent …), the
+    reward, and ``next_obs[t]`` — the true next observation (the final one of a finished episode, not the
+    reset one)."""
+
+    def __init__(self, T: int, obs_batch: dict, action_dim: int) -> None:
+        """``obs_batch``: one batched observation (leading dim = number of envs) giving shapes and dtypes."""
+        num_envs = len(next(iter(_leaves(obs_batch))))
+        self.T, self.N = T, num_envs
+        self.obs = _alloc(obs_batch, T)
+        self.next_obs = _alloc(obs_batch, T)
+        self.actions = torch.zeros(T, num_envs, action_dim)
+        self.extras: dict[str, torch.Tensor] = {}
+        self.rewards = torch.zeros(T, num_envs)
+        self.terminated = torch.zeros(T, num_envs)
+        self.truncated = torch.zeros(T, num_envs)
+        self.t = 0
+
+    def add(self, obs, action, extras, reward, terminated, truncated, next_obs, final_obs, final_mask) -> None:
+        t = self.t
+        _write(self.obs, t, obs)
+        _write(self.next_obs, t, next_obs)
+        if final_mask is not None:  # the vector env gives one dict per finished env (SAME_STEP autoreset)
+            for i in np.flatnonzero(final_mask):
+                _write(self.next_obs, t, final_obs[i], int(i))
+        self.actions[t] = torch.as_tensor(action, dtype=torch.float32)
+        for k, v in extras.items():
+            if k not in self.extras:
+                self.extras[k] = torch.zeros(self.T, *v.shape, dtype=v.dtype)
+            self.extras[k][t] = v
+        self.rewards[t] = torch.as_tensor(reward, dtype=torch.float32)
+        self.terminated[t] = torch.as_tensor(terminated, dtype=torch.float32)
+        self.truncated[t] = torch.as_tensor(truncated, dtype=torch.float32)
+        self.t += 1
+
+    @property
+    def full(self) -> bool:
+        return self.t == self.T
+
+    def clear(self) -> None:
+        self.t = 0

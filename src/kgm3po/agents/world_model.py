@@ -1,0 +1,101 @@
+"""M3PO's implicit world model on the fused state (DESIGN §7): one screen, size presets by name.
+
+s  = ObservationEncoder(obs)              image CNN (+ scene-graph GNN) + text + proprio
+e  = task embedding (nn.Embedding, max-norm 1), from the obs's task one-hot
+z  = h(s, e)        SimNorm latent        z' = d(z, a, e)   SimNorm latent
+r  = R(z, a, e)     two-hot symlog        v  = V(z, e)      two-hot symlog
+pi(a | z, e) = N(tanh(mu(z, e)), exp(log_std))   log_std a free parameter per action dimension
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import torch
+from torch import nn
+
+from kgm3po.agents.common import SimNorm, TwoHot, mlp
+from kgm3po.models import EncoderConfig, ObservationEncoder
+
+
+@dataclass(frozen=True)
+class ModelSize:
+    latent: int = 128
+    """Latent width (a multiple of ``simnorm_group``)."""
+    hidden: int = 256
+    """Hidden width of every head."""
+    task_dim: int = 16
+    """Learned task-embedding width."""
+    simnorm_group: int = 8
+    """SimNorm group size."""
+
+
+MODEL_SIZES = {
+    "tiny": ModelSize(latent=32, hidden=64, task_dim=8),
+    "small": ModelSize(),
+    "base": ModelSize(latent=256, hidden=512, task_dim=32),
+}
+
+
+def model_size(name: str) -> ModelSize:
+    if name not in MODEL_SIZES:
+        raise ValueError(f"unknown model size {name!r}; valid sizes: {', '.join(MODEL_SIZES)}")
+    return MODEL_SIZES[name]
+
+
+class WorldModel(nn.Module):
+    """Encoder, latent dynamics, reward, value and policy heads, all conditioned on the task embedding."""
+
+    def __init__(
+        self,
+        obs_space: gym.spaces.Dict,
+        action_dim: int,
+        num_tasks: int,
+        size: ModelSize,
+        encoder: EncoderConfig,
+        bins: TwoHot,
+        log_std_init: float = -0.5,
+    ) -> None:
+        super().__init__()
+        self.obs_encoder = ObservationEncoder(obs_space, encoder)
+        self.task_emb = nn.Embedding(num_tasks, size.task_dim, max_norm=1.0)
+        L, H, E, A = size.latent, size.hidden, size.task_dim, action_dim
+        self.h = mlp(self.obs_encoder.out_dim + E, H, L, out_act=SimNorm(size.simnorm_group))
+        self.d = mlp(L + A + E, H, L, out_act=SimNorm(size.simnorm_group))
+        self.R = mlp(L + A + E, H, bins.bins)
+        self.V = mlp(L + E, H, bins.bins)
+        self.mu = mlp(L + E, H, A)
+        self.log_std = nn.Parameter(torch.full((A,), log_std_init))
+        self.bins = bins
+        for head in (self.R, self.V):  # start every value / reward prediction at zero
+            nn.init.zeros_(head[-1].weight)
+            nn.init.zeros_(head[-1].bias)
+
+    def task(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.task_emb(obs["task_id"].argmax(-1))
+
+    def encode(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """(z, e) of a batch of observations."""
+        e = self.task(obs)
+        return self.h(torch.cat([self.obs_encoder(obs), e], -1)), e
+
+    def next(self, z: torch.Tensor, a: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+        return self.d(torch.cat([z, a, e], -1))
+
+    def reward_logits(self, z: torch.Tensor, a: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+        return self.R(torch.cat([z, a, e], -1))
+
+    def value_logits(self, z: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+        return self.V(torch.cat([z, e], -1))
+
+    def value(self, z: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+        return self.bins.value(self.value_logits(z, e))
+
+    def reward(self, z: torch.Tensor, a: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+        return self.bins.value(self.reward_logits(z, a, e))
+
+    def policy(self, z: torch.Tensor, e: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mean, log_std) of the Gaussian policy."""
+        mean = torch.tanh(self.mu(torch.cat([z, e], -1)))
+        return mean, self.log_std.clamp(-5.0, 1.0).expand_as(mean)

@@ -1,0 +1,65 @@
+"""Evaluation of a trained agent: deterministic policy, fixed seeds, success / return / normalised score."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import imageio.v2 as imageio
+import numpy as np
+import torch
+
+from kgm3po.envs.registry import env_id, make_env
+from kgm3po.eval.calibration import normalized_score
+from kgm3po.models import obs_to_torch
+
+EVAL_SEED = 100_000
+"""Evaluation episodes use seeds EVAL_SEED + i, disjoint from training's."""
+
+
+def evaluate_agent(
+    agent: Any,
+    task: str,
+    robot: str,
+    episodes: int,
+    obs_mode: str,
+    env_kwargs: dict[str, Any] | None = None,
+    video: Path | None = None,
+    env: Any = None,
+) -> dict[str, Any]:
+    """Run ``episodes`` episodes with the deterministic policy; optionally record the first as an MP4."""
+    own = env is None
+    env = env or make_env(task, robot, obs_mode=obs_mode, **(env_kwargs or {}))
+    returns, successes, lengths = [], [], []
+    frames: list[np.ndarray] = []
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=EVAL_SEED + ep)
+        total, done, n, info = 0.0, False, 0, {}
+        while not done:
+            if video is not None and ep == 0:
+                frames.append(env.render())
+            with torch.no_grad():
+                action, _ = agent.act(obs_to_torch(obs, add_batch_dim=True), deterministic=True)
+            obs, r, term, trunc, info = env.step(action[0])
+            total, n, done = total + float(r), n + 1, bool(term or trunc)
+        returns.append(total)
+        successes.append(bool(info.get("success", False)))
+        lengths.append(n)
+    if video is not None and frames:
+        video.parent.mkdir(parents=True, exist_ok=True)
+        tmp = video.with_name(video.stem + ".tmp.mp4")
+        imageio.mimwrite(tmp, frames, fps=env.metadata["render_fps"], macro_block_size=1)
+        tmp.replace(video)
+    if own:
+        env.close()
+    eid = env_id(task, robot)
+    mean_return = float(np.mean(returns))
+    return {
+        "env_id": eid,
+        "episodes": episodes,
+        "success_rate": float(np.mean(successes)),
+        "mean_return": mean_return,
+        "std_return": float(np.std(returns)),
+        "mean_length": float(np.mean(lengths)),
+        "normalized_score": float(normalized_score(eid, mean_return)),
+    }

@@ -1,0 +1,253 @@
+"""The trainer: vector-env collection, updates, periodic evaluation, logging, checkpoints and resume.
+
+One loop for every on-policy agent (``act`` for a batch of envs, ``update`` on a full rollout). A run
+directory holds ``config.json``, ``metrics.csv`` (``step, return, success, normalized_score, seed``; one
+row per evaluation and task), ``tensorboard/``, ``checkpoints/`` (everything needed to resume: agent
+state with optimiser and running scales, RNG states, step counters, curriculum progress), ``eval.json``
+(the final evaluation, >= 50 episodes per task) and ``eval.mp4`` (one evaluation episode).
+
+Resume (``resume=True``) loads the newest checkpoint and continues from its step count; the episodes that
+were in flight when the run stopped are restarted (env physics is not checkpointed), so at most one
+checkpoint interval of experience is lost.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from kgm3po.agents import agent_obs, make_agent
+from kgm3po.agents.rollout import Rollout
+from kgm3po.envs.registry import make_env
+from kgm3po.envs.vector import BatchedVectorEnv
+from kgm3po.models import obs_to_torch
+from kgm3po.tasks import TASK_ORDER, task_class
+from kgm3po.train.checkpoint import CheckpointManager, capture_rng, restore_rng
+from kgm3po.train.evaluate import evaluate_agent
+from kgm3po.train.logging import RunLogger
+from kgm3po.train.run_dir import check_resume, load_config, make_run_dir, save_config, write_json
+
+MUST_MATCH = ["task", "robot", "agent", "obs", "num_envs", "seed", "randomisation", "agent_config"]
+
+
+@dataclass
+class TrainConfig:
+    """One training run."""
+
+    task: str = "pick-cube"
+    """A task id, or ``all`` (one agent on all five tasks of the robot, envs mixed)."""
+    robot: str = "franka"
+    agent: str = "kg-m3po"
+    """``kg-m3po`` (camera + scene graph) or ``m3po`` (camera only)."""
+    steps: int = 20_000
+    """Env-step budget (all envs together)."""
+    num_envs: int = 8
+    workers: int | None = None
+    """Env worker processes (None: one per core; 0: in this process)."""
+    seed: int = 0
+    eval_every: int = 10_000
+    """Env steps between evaluations."""
+    eval_episodes: int = 10
+    """Episodes per task at the periodic evaluations."""
+    final_eval_episodes: int = 50
+    """Episodes per task at the end."""
+    checkpoint_every: int = 5_000
+    """Env steps between checkpoints."""
+    randomisation: str = "default"
+    video: bool = True
+    """Record one final evaluation episode to eval.mp4."""
+    agent_config: dict[str, Any] = field(default_factory=dict)
+    """Overrides of the agent's config fields (e.g. {"planner": False})."""
+    obs: str = ""
+    """Filled from the agent (``kg-m3po`` -> camera+kg)."""
+
+    def __post_init__(self) -> None:
+        if self.task != "all":
+            task_class(self.task)
+        self.obs = agent_obs(self.agent)
+        for name in ("steps", "num_envs", "eval_every", "eval_episodes", "final_eval_episodes", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+    @property
+    def tasks(self) -> list[str]:
+        return list(TASK_ORDER) if self.task == "all" else [self.task]
+
+
+def _vector_env(cfg: TrainConfig) -> BatchedVectorEnv:
+    tasks = cfg.tasks
+    fns = [
+        partial(make_env, tasks[i % len(tasks)], cfg.robot, obs_mode=cfg.obs, randomisation=cfg.randomisation)
+        for i in range(cfg.num_envs)
+    ]
+    return BatchedVectorEnv(fns, num_workers=cfg.workers)
+
+
+def train(cfg: TrainConfig, out: Path | None = None, resume: bool = False, progress: bool = True) -> Path:
+    """Train; returns the run directory."""
+    if resume:
+        if out is None or not (out / "config.json").is_file():
+            raise ValueError(f"--resume needs the run directory of an earlier run, got {out}")
+        check_resume(out, asdict(cfg), MUST_MATCH)
+        run_dir = out
+    else:
+        run_dir = make_run_dir(out, f"{cfg.agent}-{cfg.task}-{cfg.robot}")
+        save_config(run_dir, asdict(cfg))
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    venv = _vector_env(cfg)
+    try:
+        return _loop(cfg, run_dir, venv, rng, resume, progress)
+    finally:
+        venv.close()
+
+
+def _loop(cfg: TrainConfig, run_dir: Path, venv: BatchedVectorEnv, rng, resume: bool, progress: bool) -> Path:
+    obs_space = venv.single_observation_space
+    agent = make_agent(cfg.agent, obs_space, venv.single_action_space.shape[0], len(TASK_ORDER), cfg.agent_config)
+    ckpts = CheckpointManager(run_dir / "checkpoints")
+    step, next_eval, next_ckpt, resets = 0, cfg.eval_every, cfg.checkpoint_every, 0
+    resumed_from: list[int] = []
+    if resume:
+        state = ckpts.load_latest()
+        if state is not None:
+            agent.load_state_dict(state["agent"])
+            step, next_eval, next_ckpt, resets = (
+                state["step"],
+                state["next_eval"],
+                state["next_ckpt"],
+                state["resets"] + 1,
+            )
+            resumed_from = [*state["resumed_from"], step]
+            restore_rng(state["rng"])
+            rng.bit_generator.state = state["trainer_rng"]
+    log = RunLogger(run_dir, resume_step=step if resume else None)
+    T = agent.cfg.rollout
+    # One intra-op thread while acting: the env workers hold the cores then, and OpenMP threads spinning
+    # against them made a batch-2 conv stack 100x slower on 2 cores (0.9 ms -> 136 ms).
+    update_threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    obs, _ = venv.reset(seed=cfg.seed + 10_000 * resets)
+    ro = Rollout(T, obs, venv.single_action_space.shape[0])
+    recent_success: deque[float] = deque(maxlen=50)
+    recent_return: deque[float] = deque(maxlen=50)
+    ep_return = np.zeros(cfg.num_envs)
+    bar = tqdm(total=cfg.steps, initial=step, disable=not progress, unit="step", dynamic_ncols=True)
+    timing = {"collect_s": 0.0, "act_s": 0.0, "update_s": 0.0}
+    t_start, step_start = time.perf_counter(), step
+    while step < cfg.steps:
+        t0 = time.perf_counter()
+        agent.progress = step / cfg.steps
+        for _ in range(T):
+            t_act = time.perf_counter()
+            action, extras = agent.act(obs_to_torch(obs), rng=rng)
+            timing["act_s"] += time.perf_counter() - t_act
+            nxt, reward, term, trunc, info = venv.step(action)
+            ro.add(obs, action, extras, reward, term, trunc, nxt, info.get("final_obs"), info.get("_final_obs"))
+            ep_return += reward
+            for i in np.flatnonzero(term | trunc):
+                recent_return.append(float(ep_return[i]))
+                recent_success.append(float(info["final_info"]["success"][i]))
+                ep_return[i] = 0.0
+            obs = nxt
+        step += T * cfg.num_envs
+        t1 = time.perf_counter()
+        torch.set_num_threads(update_threads)  # the env workers wait during the update: use every core
+        metrics = agent.update(ro)
+        torch.set_num_threads(1)
+        ro.clear()
+        t2 = time.perf_counter()
+        timing["collect_s"] += t1 - t0
+        timing["update_s"] += t2 - t1
+        sps = (step - step_start) / (time.perf_counter() - t_start)
+        metrics.update(
+            steps_per_s=sps,
+            collect_s=timing["collect_s"],
+            act_s=timing["act_s"],
+            update_s=timing["update_s"],
+            recent_success=float(np.mean(recent_success)) if recent_success else 0.0,
+            recent_return=float(np.mean(recent_return)) if recent_return else 0.0,
+        )
+        log.scalars(step, metrics)
+        bar.update(T * cfg.num_envs)
+        bar.set_postfix(sps=f"{sps:.0f}", success=f"{metrics['recent_success']:.2f}", refresh=False)
+        if step >= next_eval and step < cfg.steps:
+            _evaluate(agent, cfg, log, step, cfg.eval_episodes)
+            next_eval += cfg.eval_every
+        if step >= next_ckpt and step < cfg.steps:
+            next_ckpt += cfg.checkpoint_every
+            ckpts.save(step, _state(agent, rng, step, next_eval, next_ckpt, resets, resumed_from))
+    bar.close()
+    final = _evaluate(agent, cfg, log, step, cfg.final_eval_episodes, video=run_dir / "eval.mp4" if cfg.video else None)
+    summary = {
+        "step": step,
+        "resumed_from": resumed_from,
+        "tasks": final,
+        "success_rate": float(np.mean([r["success_rate"] for r in final.values()])),
+        "mean_return": float(np.mean([r["mean_return"] for r in final.values()])),
+        "normalized_score": float(np.mean([r["normalized_score"] for r in final.values()])),
+        "wall_s": round(timing["collect_s"] + timing["update_s"], 2),
+        "collect_s": round(timing["collect_s"], 2),
+        "act_and_plan_s": round(timing["act_s"], 2),
+        "update_s": round(timing["update_s"], 2),
+        "steps_per_s": round((step - step_start) / max(timing["collect_s"] + timing["update_s"], 1e-9), 1),
+    }
+    write_json(run_dir / "eval.json", summary)
+    # saved after the final evaluation: a run killed during it resumes from the previous checkpoint
+    ckpts.save(step, _state(agent, rng, step, next_eval, next_ckpt, resets, resumed_from))
+    log.close()
+    return run_dir
+
+
+def _evaluate(agent, cfg: TrainConfig, log: RunLogger, step: int, episodes: int, video: Path | None = None) -> dict:
+    results = {}
+    for k, task in enumerate(cfg.tasks):
+        res = evaluate_agent(
+            agent,
+            task,
+            cfg.robot,
+            episodes,
+            cfg.obs,
+            {"randomisation": cfg.randomisation},
+            video=video if k == 0 else None,
+        )
+        results[task] = res
+        log.eval_row(step, res["mean_return"], res["success_rate"], res["normalized_score"], cfg.seed)
+        log.scalars(step, {"success": res["success_rate"], "normalized_score": res["normalized_score"]}, f"eval/{task}")
+    return results
+
+
+def _state(agent, rng, step: int, next_eval: int, next_ckpt: int, resets: int, resumed_from: list[int]) -> dict:
+    return {
+        "resumed_from": resumed_from,
+        "agent": agent.state_dict(),
+        "step": step,
+        "next_eval": next_eval,
+        "next_ckpt": next_ckpt,
+        "resets": resets,
+        "rng": capture_rng(),
+        "trainer_rng": rng.bit_generator.state,
+    }
+
+
+def load_run(run_dir: Path) -> tuple[TrainConfig, Any]:
+    """The config and the agent (newest checkpoint) of a run directory."""
+    raw = load_config(run_dir)
+    raw.pop("obs", None)
+    cfg = TrainConfig(**raw)
+    env = make_env(cfg.tasks[0], cfg.robot, obs_mode=cfg.obs)
+    agent = make_agent(cfg.agent, env.observation_space, env.action_space.shape[0], len(TASK_ORDER), cfg.agent_config)
+    env.close()
+    state = CheckpointManager(run_dir / "checkpoints").load_latest()
+    if state is None:
+        raise ValueError(f"no checkpoint in {run_dir / 'checkpoints'}; train first or pick another run")
+    agent.load_state_dict(state["agent"])
+    return cfg, agent

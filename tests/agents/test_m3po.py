@@ -1,0 +1,112 @@
+"""M3PO / KG-M3PO: the RL and world-model losses reach the GNN, switches, planner, two-hot, GAE."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from kgm3po.agents import make_agent
+from kgm3po.agents.common import TwoHot
+from kgm3po.agents.m3po import M3POConfig, _gae
+from kgm3po.agents.planner import PlannerConfig, plan
+from kgm3po.agents.rollout import Rollout
+from kgm3po.envs.vector import make_vector_env
+from kgm3po.models import obs_to_torch
+
+
+def _rollout(agent, venv, T: int) -> Rollout:
+    obs, _ = venv.reset(seed=0)
+    ro = Rollout(T, obs, 7)
+    for _ in range(T):
+        a, extras = agent.act(obs_to_torch(obs))
+        nxt, r, te, tr, info = venv.step(a)
+        ro.add(obs, a, extras, r, te, tr, nxt, info.get("final_obs"), info.get("_final_obs"))
+        obs = nxt
+    return ro
+
+
+@pytest.fixture(scope="module")
+def kg_venv():
+    venv = make_vector_env("pick-cube", "franka", num_envs=2, num_workers=0, obs_mode="camera+kg")
+    yield venv
+    venv.close()
+
+
+def test_one_update_moves_the_gnn(kg_venv):
+    torch.manual_seed(0)
+    agent = make_agent("kg-m3po", kg_venv.single_observation_space, 7, 5, {"rollout": 6, "epochs": 1, "minibatches": 1})
+    gnn = agent.model.obs_encoder.graph
+    before = {n: p.detach().clone() for n, p in gnn.named_parameters()}
+    ro = _rollout(agent, kg_venv, 6)
+    grads = {}
+    hooks = [
+        p.register_hook(lambda g, n=n: grads.__setitem__(n, g.abs().sum().item())) for n, p in gnn.named_parameters()
+    ]
+    metrics = agent.update(ro)
+    for h in hooks:
+        h.remove()
+    assert np.isfinite(metrics["policy_loss"]) and "consistency_loss" in metrics
+    nonzero = [n for n, g in grads.items() if g > 0]
+    assert len(nonzero) == len(before), f"GNN parameters without gradient: {set(before) - set(nonzero)}"
+    changed = [n for n, p in gnn.named_parameters() if not torch.equal(p, before[n])]
+    assert len(changed) == len(before)
+
+
+def test_switches_and_schedules(kg_venv):
+    space = kg_venv.single_observation_space
+    off = make_agent(
+        "kg-m3po", space, 7, 5, {"planner": False, "bonus": False, "world_model_loss": False, "rollout": 4}
+    )
+    assert off.p_plan == 0.0 and off.beta == 0.0
+    m = off.update(_rollout(off, kg_venv, 4))
+    assert "consistency_loss" not in m and m["beta"] == 0.0
+    on = make_agent("kg-m3po", space, 7, 5)
+    assert on.p_plan == M3POConfig().p_plan_start and on.beta == M3POConfig().beta_start
+    on.progress = 0.25
+    assert 0 < on.p_plan < M3POConfig().p_plan_start
+    on.progress = 0.9
+    assert on.p_plan == 0.0 and on.beta == 0.0
+    with pytest.raises(ValueError, match="unknown kg-m3po setting"):
+        make_agent("kg-m3po", space, 7, 5, {"planer": False})
+
+
+def test_planner_actions_are_bounded_and_prefer_reward(kg_venv):
+    agent = make_agent("kg-m3po", kg_venv.single_observation_space, 7, 5, {"size": "tiny"})
+    obs, _ = kg_venv.reset(seed=1)
+    z, e = agent.model.encode(obs_to_torch(obs))
+    # make the reward head pay for +x actions only, and the value head silent
+    with torch.no_grad():
+        head = agent.model.R[-1]
+        head.weight.zero_()
+        head.bias.zero_()
+    target = torch.zeros(7)
+    target[0] = 1.0
+
+    def reward(z, a, e):
+        return (a * target).sum(-1)
+
+    agent.model.reward = reward
+    a = plan(agent.model, z.detach(), e.detach(), PlannerConfig(iterations=4), gamma=0.99)
+    assert a.shape == (2, 7) and a.abs().max() <= 1.0
+    assert (a[:, 0] > 0.5).all()
+
+
+def test_two_hot_round_trip():
+    th = TwoHot()
+    y = torch.tensor([-30.0, -1.5, 0.0, 0.3, 7.0, 100.0])
+    logits = torch.log(th.target(y) + 1e-12)
+    assert torch.allclose(th.value(logits), y, rtol=1e-3, atol=1e-3)
+
+
+def test_gae_bootstraps_truncation_but_not_termination():
+    c = M3POConfig(gamma=0.5, gae_lambda=1.0)
+    r = torch.tensor([[1.0], [1.0]])
+    v = torch.zeros(2, 1)
+    nv = torch.tensor([[0.0], [4.0]])
+    term = torch.tensor([[0.0], [1.0]])
+    trunc = torch.zeros(2, 1)
+    adv = _gae(r, v, nv, term, trunc, c)
+    assert torch.allclose(adv[:, 0], torch.tensor([1.5, 1.0]))  # terminated: V(s') ignored
+    adv = _gae(r, v, nv, trunc, torch.tensor([[0.0], [1.0]]), c)
+    assert torch.allclose(adv[:, 0], torch.tensor([2.5, 3.0]))  # truncated: 1 + 0.5 * 4 at the end
