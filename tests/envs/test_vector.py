@@ -61,3 +61,15 @@ def test_dead_worker_is_reported():
     with pytest.raises(RuntimeError, match="env worker 1 died"):
         venv.step(np.zeros((2, 7)))
     venv.close()
+
+
+def test_nested_observations_are_copied_out_of_shared_memory():
+    venv = make_vector_env("pick-cube", "franka", num_envs=2, num_workers=1, obs_mode="camera+kg")
+    try:
+        first, _ = venv.reset(seed=0)
+        kept = first["graph"]["nodes"].copy()
+        for _ in range(3):
+            venv.step(np.full((2, 7), 0.5))
+        np.testing.assert_array_equal(first["graph"]["nodes"], kept)
+    finally:
+        venv.close()

@@ -111,3 +111,35 @@ def test_bad_train_input_is_one_line():
     assert res.returncode == 2 and "unknown kg-m3po setting" in res.stderr
     res = kgm3po("eval", "--run", "/nonexistent/run", check=False)
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_multi_task_training_evaluates_every_task(tmp_path: Path):
+    run = tmp_path / "mt"
+    kgm3po(
+        "train",
+        "--task",
+        "all",
+        "--agent",
+        "m3po",
+        "--steps",
+        "40",
+        "--eval-every",
+        "1000",
+        "--final-eval-episodes",
+        "1",
+        "--no-video",
+        "--out",
+        str(run),
+        "--num-envs",
+        "5",
+        "--workers",
+        "0",
+        "--set",
+        "rollout=8",
+        "--set",
+        "size=tiny",
+    )
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
+    assert [r["task"] for r in rows] == ["pick-cube", "pick-place", "open-cabinet", "po-pick", "po-pick-place"]
+    summary = json.loads((run / "eval.json").read_text())
+    assert set(summary["tasks"]) == {r["task"] for r in rows}

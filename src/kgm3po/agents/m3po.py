@@ -39,7 +39,7 @@ class M3POConfig:
     """Hyperparameters (PPO defaults from CleanRL / rsl_rl, world-model weights from TD-MPC2)."""
 
     size: str = "small"
-    """World-model size preset: tiny, small, base."""
+    """World-model size preset: tiny, small, medium, base."""
     rollout: int = 32
     """Steps per env per update (T)."""
     gamma: float = 0.99

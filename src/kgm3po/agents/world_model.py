@@ -33,9 +33,11 @@ class ModelSize:
 
 MODEL_SIZES = {
     "tiny": ModelSize(latent=32, hidden=64, task_dim=8),
-    "small": ModelSize(),
+    "small": ModelSize(latent=64, hidden=128),
+    "medium": ModelSize(),
     "base": ModelSize(latent=256, hidden=512, task_dim=32),
 }
+"""``small`` (the default) fits a 2-core CPU budget; ``base`` is TD-MPC2-like for a GPU."""
 
 
 def model_size(name: str) -> ModelSize:

@@ -240,8 +240,8 @@ class BatchedVectorEnv(VectorEnv):
         out = self._run("call", [(name, args, kwargs) for _ in slices])
         return tuple(x for group in out for x in group)
 
-    def _copy_obs(self) -> dict[str, np.ndarray]:
-        return {k: v.copy() for k, v in self._obs.items()}
+    def _copy_obs(self) -> dict[str, Any]:
+        return _deep_copy(self._obs)
 
     def close_extras(self, **kwargs: Any) -> None:
         if self._local is not None:
@@ -253,6 +253,13 @@ class BatchedVectorEnv(VectorEnv):
             proc.join(timeout=10)
             if proc.is_alive():
                 proc.terminate()
+
+
+def _deep_copy(obs: Any) -> Any:
+    """Copy out of the shared buffers, nested dicts (the ``graph`` entry) included."""
+    if isinstance(obs, dict):
+        return {k: _deep_copy(v) for k, v in obs.items()}
+    return obs.copy()
 
 
 def make_vector_env(

@@ -1,8 +1,8 @@
 """The trainer: vector-env collection, updates, periodic evaluation, logging, checkpoints and resume.
 
 One loop for every on-policy agent (``act`` for a batch of envs, ``update`` on a full rollout). A run
-directory holds ``config.json``, ``metrics.csv`` (``step, return, success, normalized_score, seed``; one
-row per evaluation and task), ``tensorboard/``, ``checkpoints/`` (everything needed to resume: agent
+directory holds ``config.json``, ``metrics.csv`` (``step, return, success, normalized_score, seed, task``;
+one row per evaluation and task), ``tensorboard/``, ``checkpoints/`` (everything needed to resume: agent
 state with optimiser and running scales, RNG states, step counters, curriculum progress), ``eval.json``
 (the final evaluation, >= 50 episodes per task) and ``eval.mp4`` (one evaluation episode).
 
@@ -131,9 +131,9 @@ def _loop(cfg: TrainConfig, run_dir: Path, venv: BatchedVectorEnv, rng, resume: 
             rng.bit_generator.state = state["trainer_rng"]
     log = RunLogger(run_dir, resume_step=step if resume else None)
     T = agent.cfg.rollout
-    # One intra-op thread while acting: the env workers hold the cores then, and OpenMP threads spinning
-    # against them made a batch-2 conv stack 100x slower on 2 cores (0.9 ms -> 136 ms).
-    update_threads = torch.get_num_threads()
+    # One intra-op thread: the env workers hold the cores while acting, and OpenMP threads spinning against
+    # busy cores made a batch-2 conv stack 100x slower on 2 cores (0.9 ms -> 136 ms); on a loaded machine the
+    # same happens during updates, while a quiet one would gain only ~1.3x from a second thread there.
     torch.set_num_threads(1)
     obs, _ = venv.reset(seed=cfg.seed + 10_000 * resets)
     ro = Rollout(T, obs, venv.single_action_space.shape[0])
@@ -160,9 +160,7 @@ def _loop(cfg: TrainConfig, run_dir: Path, venv: BatchedVectorEnv, rng, resume: 
             obs = nxt
         step += T * cfg.num_envs
         t1 = time.perf_counter()
-        torch.set_num_threads(update_threads)  # the env workers wait during the update: use every core
         metrics = agent.update(ro)
-        torch.set_num_threads(1)
         ro.clear()
         t2 = time.perf_counter()
         timing["collect_s"] += t1 - t0
@@ -220,7 +218,7 @@ def _evaluate(agent, cfg: TrainConfig, log: RunLogger, step: int, episodes: int,
             video=video if k == 0 else None,
         )
         results[task] = res
-        log.eval_row(step, res["mean_return"], res["success_rate"], res["normalized_score"], cfg.seed)
+        log.eval_row(step, res["mean_return"], res["success_rate"], res["normalized_score"], cfg.seed, task=task)
         log.scalars(step, {"success": res["success_rate"], "normalized_score": res["normalized_score"]}, f"eval/{task}")
     return results
 

@@ -1,0 +1,41 @@
+"""Learning curves of run directories (``metrics.csv``) as one PNG: success and normalised score vs env steps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+from kgm3po.train.logging import read_metrics
+from kgm3po.train.run_dir import load_config
+
+
+def plot_curves(runs: list[Path], out: Path, title: str = "") -> Path:
+    """One line per run and task (label: agent / task), success (left) and normalised score (right)."""
+    fig, (ax_s, ax_n) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for run in runs:
+        cfg = load_config(run)
+        rows = read_metrics(run)
+        if not rows:
+            continue
+        for task in sorted({r.get("task") or cfg["task"] for r in rows}):
+            mine = [r for r in rows if (r.get("task") or cfg["task"]) == task]
+            label = f"{cfg['agent']} / {task}"
+            steps = [r["step"] for r in mine]
+            ax_s.plot(steps, [r["success"] for r in mine], marker="o", ms=3, label=label)
+            ax_n.plot(steps, [r["normalized_score"] for r in mine], marker="o", ms=3, label=label)
+    ax_s.set(xlabel="env steps", ylabel="success rate (deterministic eval)", ylim=(-0.02, 1.02))
+    ax_n.set(xlabel="env steps", ylabel="normalised score", ylim=(-10, 1010))
+    for ax in (ax_s, ax_n):
+        ax.grid(alpha=0.3)
+    ax_s.legend(fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
