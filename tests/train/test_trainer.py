@@ -14,7 +14,20 @@ from pathlib import Path
 
 import pytest
 
-TINY = ["--num-envs", "2", "--workers", "0", "--set", "rollout=8", "--set", "size=tiny", "--eval-episodes", "1"]
+TINY = [
+    "--num-envs",
+    "2",
+    "--workers",
+    "0",
+    "--set",
+    "rollout=8",
+    "--set",
+    "size=tiny",
+    "--eval-episodes",
+    "1",
+    "--update-threads",
+    "1",
+]
 
 
 def kgm3po(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -53,6 +66,8 @@ def test_train_then_eval(tmp_path: Path, agent: str):
     assert [r["step"] for r in rows] == ["16", "32"] and set(rows[0]) >= {"step", "return", "success", "seed"}
     summary = json.loads((run / "eval.json").read_text())
     assert summary["step"] == 32 and summary["tasks"]["pick-cube"]["episodes"] == 2
+    again = kgm3po("train", "--agent", agent, "--steps", "32", "--out", str(run), *TINY, check=False)
+    assert again.returncode == 2 and "--resume" in again.stderr  # an existing run is never overwritten
     ev = json.loads(kgm3po("eval", "--run", str(run), "--episodes", "1", "--json").stdout)
     assert {"success_rate", "mean_return", "normalized_score"} <= set(ev) and 0 <= ev["normalized_score"] <= 1000
 

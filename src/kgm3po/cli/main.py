@@ -158,6 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--randomisation", type=_choice("randomisation preset", ["default", "none"]), default="default")
     tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="agent setting, e.g. planner=false")
     tr.add_argument("--no-video", action="store_true")
+    tr.add_argument("--update-threads", type=int, default=0, help="torch threads in updates (0: one per core)")
     tr.add_argument("--out", type=Path, default=None, help="run directory (default runs/<agent>-<task>-<robot>-<time>)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
     ev = sub.add_parser("eval", help="evaluate a run's newest checkpoint (deterministic policy)")
@@ -318,6 +319,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         checkpoint_every=args.checkpoint_every,
         randomisation=args.randomisation,
         video=not args.no_video,
+        update_threads=args.update_threads,
         agent_config=_agent_settings(args.set),
     )
     run = train(cfg, out=args.out, resume=args.resume)

@@ -10,9 +10,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-_BITS = 19
-_OFFSET = 1 << (_BITS - 1)
-_ID_SHIFT = 3 * _BITS
+BITS = 19
+"""Bits per axis of a voxel key: +-2.6 km at 1 cm voxels."""
+OFFSET = 1 << (BITS - 1)
+ID_SHIFT = 3 * BITS
+"""An instance id above the three axes keeps (id, voxel) keys in one int64."""
 
 
 @njit(cache=True)
@@ -66,10 +68,10 @@ def gather_fresh(
         cx, cy, cz = rays[i, 0] * d, rays[i, 1] * d, d
         for a in range(3):
             pts[k, a] = R[a, 0] * cx + R[a, 1] * cy + R[a, 2] * cz + t[a]
-        key = np.int64(s - 1) << _ID_SHIFT
+        key = np.int64(s - 1) << ID_SHIFT
         for a in range(3):
-            q = np.int64(np.floor(pts[k, a] / voxel)) + _OFFSET
-            key |= q << (_BITS * (2 - a))
+            q = np.int64(np.floor(pts[k, a] / voxel)) + OFFSET
+            key |= q << (BITS * (2 - a))
         keys[k] = key
         owner[k] = s - 1
         k += 1
@@ -81,7 +83,7 @@ def gather_fresh(
             keep[m] = order[j]
             m += 1
     sel = keep[:m]
-    return owner[sel], pts[sel], keys[sel] & ((np.int64(1) << _ID_SHIFT) - 1)
+    return owner[sel], pts[sel], keys[sel] & ((np.int64(1) << ID_SHIFT) - 1)
 
 
 @njit(cache=True)

@@ -24,11 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kgm3po.knowledge.boxes import Box, box_iou, fit_box
-from kgm3po.knowledge.kernels import gather_fresh, median_nn_by_owner, nn_distances, see_through
-
-_BITS = 19  # per axis: +-2.6 km at 1 cm voxels
-_OFFSET = 1 << (_BITS - 1)
-_ID_SHIFT = 3 * _BITS  # an instance id above the three axes keeps (id, voxel) keys in one int64
+from kgm3po.knowledge.kernels import BITS, OFFSET, gather_fresh, median_nn_by_owner, nn_distances, see_through
 
 
 @dataclass(frozen=True)
@@ -77,8 +73,8 @@ class View:
 
 def voxel_keys(points: np.ndarray, voxel: float) -> np.ndarray:
     """One int64 key per point's voxel."""
-    q = np.floor(points / voxel).astype(np.int64) + _OFFSET
-    return (q[:, 0] << (2 * _BITS)) | (q[:, 1] << _BITS) | q[:, 2]
+    q = np.floor(points / voxel).astype(np.int64) + OFFSET
+    return (q[:, 0] << (2 * BITS)) | (q[:, 1] << BITS) | q[:, 2]
 
 
 def downsample(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:

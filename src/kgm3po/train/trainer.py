@@ -13,6 +13,7 @@ checkpoint interval of experience is lost.
 
 from __future__ import annotations
 
+import os
 import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
@@ -64,6 +65,9 @@ class TrainConfig:
     randomisation: str = "default"
     video: bool = True
     """Record one final evaluation episode to eval.mp4."""
+    update_threads: int = 0
+    """Torch threads during updates (0: one per core). Use 1 when other jobs share the machine: OpenMP
+    threads spinning against busy cores slow small batches down by orders of magnitude."""
     agent_config: dict[str, Any] = field(default_factory=dict)
     """Overrides of the agent's config fields (e.g. {"planner": False})."""
     obs: str = ""
@@ -98,7 +102,10 @@ def train(cfg: TrainConfig, out: Path | None = None, resume: bool = False, progr
             raise ValueError(f"--resume needs the run directory of an earlier run, got {out}")
         check_resume(out, asdict(cfg), MUST_MATCH)
         run_dir = out
+        save_config(run_dir, asdict(cfg))  # the must-match keys agree; the budget may have been extended
     else:
+        if out is not None and (out / "config.json").is_file():
+            raise ValueError(f"{out} already holds a run; pass --resume to continue it, or choose another --out")
         run_dir = make_run_dir(out, f"{cfg.agent}-{cfg.task}-{cfg.robot}")
         save_config(run_dir, asdict(cfg))
     torch.manual_seed(cfg.seed)
@@ -131,9 +138,10 @@ def _loop(cfg: TrainConfig, run_dir: Path, venv: BatchedVectorEnv, rng, resume: 
             rng.bit_generator.state = state["trainer_rng"]
     log = RunLogger(run_dir, resume_step=step if resume else None)
     T = agent.cfg.rollout
-    # One intra-op thread: the env workers hold the cores while acting, and OpenMP threads spinning against
-    # busy cores made a batch-2 conv stack 100x slower on 2 cores (0.9 ms -> 136 ms); on a loaded machine the
-    # same happens during updates, while a quiet one would gain only ~1.3x from a second thread there.
+    # One intra-op thread while acting: the env workers hold the cores then, and OpenMP threads spinning
+    # against busy cores made a batch-2 conv stack 100x slower on 2 cores (0.9 ms -> 136 ms). During the
+    # update the workers wait, so it may use more (``update_threads``; 1 is the safe choice on a busy machine).
+    update_threads = cfg.update_threads or os.cpu_count() or 1
     torch.set_num_threads(1)
     obs, _ = venv.reset(seed=cfg.seed + 10_000 * resets)
     ro = Rollout(T, obs, venv.single_action_space.shape[0])
@@ -160,7 +168,9 @@ def _loop(cfg: TrainConfig, run_dir: Path, venv: BatchedVectorEnv, rng, resume: 
             obs = nxt
         step += T * cfg.num_envs
         t1 = time.perf_counter()
+        torch.set_num_threads(update_threads)
         metrics = agent.update(ro)
+        torch.set_num_threads(1)
         ro.clear()
         t2 = time.perf_counter()
         timing["collect_s"] += t1 - t0
