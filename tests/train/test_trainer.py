@@ -14,20 +14,8 @@ from pathlib import Path
 
 import pytest
 
-TINY = [
-    "--num-envs",
-    "2",
-    "--workers",
-    "0",
-    "--set",
-    "rollout=8",
-    "--set",
-    "size=tiny",
-    "--eval-episodes",
-    "1",
-    "--update-threads",
-    "1",
-]
+FAST = ["--workers", "0", "--set", "rollout=8", "--set", "size=tiny", "--update-threads", "1"]
+TINY = ["--num-envs", "2", "--eval-episodes", "1", *FAST]
 
 
 def kgm3po(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -147,12 +135,7 @@ def test_multi_task_training_evaluates_every_task(tmp_path: Path):
         str(run),
         "--num-envs",
         "5",
-        "--workers",
-        "0",
-        "--set",
-        "rollout=8",
-        "--set",
-        "size=tiny",
+        *FAST,
     )
     rows = list(csv.DictReader((run / "metrics.csv").open()))
     assert [r["task"] for r in rows] == ["pick-cube", "pick-place", "open-cabinet", "po-pick", "po-pick-place"]

@@ -52,6 +52,11 @@ class M3POConfig:
     minibatches: int = 4
     """Minibatches per pass (split by env, so each holds whole sequences)."""
     lr: float = 3e-4
+    """Initial learning rate."""
+    desired_kl: float = 0.01
+    """Adaptive learning rate (rsl_rl's schedule): after each minibatch the rate is divided by 1.5 when the
+    KL between the old and new policy (on policy-sampled actions) exceeds 2x this, multiplied by 1.5 when it
+    falls below half; 0 keeps ``lr`` fixed."""
     max_grad_norm: float = 0.5
     value_coef: float = 0.5
     entropy_coef: float = 1e-3
@@ -123,6 +128,7 @@ class M3PO:
         """(actions (N, A) in [-1, 1], extras for the rollout: log-probability under the policy, value, latent)."""
         z, e = self.model.encode(obs)
         mean, log_std = self.model.policy(z, e)
+        use = torch.zeros(len(z), dtype=torch.bool)
         if deterministic:
             action = mean
         else:
@@ -133,7 +139,7 @@ class M3PO:
                 if use.any():
                     action[use] = plan(self.model, z[use], e[use], self.cfg.plan, self.cfg.gamma)
         logp = gaussian_log_prob(action, mean, log_std)
-        extras = {"logprob": logp, "value": self.model.value(z, e), "latent": z}
+        extras = {"logprob": logp, "value": self.model.value(z, e), "latent": z, "planned": use}
         return action.numpy().astype(np.float64), extras
 
     # ---------------------------------------------------------------- learning
@@ -167,6 +173,8 @@ class M3PO:
                 loss.backward()
                 parts["grad_norm"] = float(nn.utils.clip_grad_norm_(self.model.parameters(), c.max_grad_norm))
                 self.optim.step()
+                self._adapt_lr(parts["approx_kl"])
+                parts["lr"] = self.optim.param_groups[0]["lr"]
                 for k, v in parts.items():
                     stats.setdefault(k, []).append(v)
         out = {k: float(np.mean(v)) for k, v in stats.items()}
@@ -204,13 +212,25 @@ class M3PO:
         entropy = gaussian_entropy(log_std).mean()
         loss = pg + c.value_coef * v_loss - c.entropy_coef * entropy
         parts = {"policy_loss": pg.item(), "value_loss": v_loss.item(), "entropy": entropy.item()}
-        parts["approx_kl"] = ((ratio - 1) - ratio.log()).mean().item()
+        own = ~ro.extras["planned"][:, idx].reshape(-1)  # KL is meaningful on the policy's own samples
+        kl = (ratio - 1) - ratio.log()
+        parts["approx_kl"] = (kl[own].mean() if own.any() else kl.mean()).item()
         parts["clip_frac"] = ((ratio - 1).abs() > c.clip).float().mean().item()
         if c.world_model_loss:
             wm, cons, rew = self._world_model_loss(ro, idx, z.view(T, n, -1), e.view(T, n, -1))
             loss = loss + wm
             parts.update(consistency_loss=cons, reward_loss=rew)
         return loss, parts
+
+    def _adapt_lr(self, kl: float) -> None:
+        c = self.cfg
+        if c.desired_kl <= 0:
+            return
+        for group in self.optim.param_groups:
+            if kl > 2.0 * c.desired_kl:
+                group["lr"] = max(group["lr"] / 1.5, 1e-5)
+            elif kl < 0.5 * c.desired_kl:
+                group["lr"] = min(group["lr"] * 1.5, 1e-2)
 
     def _world_model_loss(
         self, ro: Rollout, idx: torch.Tensor, z: torch.Tensor, e: torch.Tensor
