@@ -53,10 +53,11 @@ class M3POConfig:
     """Minibatches per pass (split by env, so each holds whole sequences)."""
     lr: float = 3e-4
     """Initial learning rate."""
-    desired_kl: float = 0.01
-    """Adaptive learning rate (rsl_rl's schedule): after each minibatch the rate is divided by 1.5 when the
-    KL between the old and new policy (on policy-sampled actions) exceeds 2x this, multiplied by 1.5 when it
-    falls below half; 0 keeps ``lr`` fixed."""
+    desired_kl: float = 0.0
+    """Adaptive learning rate (rsl_rl's schedule) when > 0: after each minibatch the rate is divided by 1.5
+    when the KL between the old and new policy (on policy-sampled actions) exceeds 2x this, multiplied by 1.5
+    when it falls below half. Off by default: with the encoder shared by policy, value and world model, the
+    KL stayed above 0.02 even at lr 1e-5 and a 0.01 target starved learning (BENCHMARKS.md)."""
     max_grad_norm: float = 0.5
     value_coef: float = 0.5
     entropy_coef: float = 1e-3
