@@ -8,6 +8,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from matplotlib.ticker import FuncFormatter
 
 from kgm3po.train.logging import read_metrics
 from kgm3po.train.run_dir import load_config
@@ -31,6 +32,7 @@ def plot_curves(runs: list[Path], out: Path, title: str = "") -> Path:
     ax_n.set(xlabel="env steps", ylabel="normalised score", ylim=(-10, 1010))
     for ax in (ax_s, ax_n):
         ax.grid(alpha=0.3)
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:.0f}k"))
     ax_s.legend(fontsize=8)
     if title:
         fig.suptitle(title, fontsize=10)
