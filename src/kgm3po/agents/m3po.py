@@ -29,7 +29,7 @@ from torch import nn
 
 from kgm3po.agents.common import RunningScale, TwoHot, gaussian_entropy, gaussian_log_prob, linear_schedule
 from kgm3po.agents.planner import PlannerConfig, plan
-from kgm3po.agents.rollout import Rollout, index
+from kgm3po.agents.rollout import Rollout, flatten, index
 from kgm3po.agents.world_model import WorldModel, model_size
 from kgm3po.models import EncoderConfig
 
@@ -149,7 +149,7 @@ class M3PO:
         T, N = ro.T, ro.N
         with torch.no_grad():
             z, zn = self._latents(ro)
-            e = self.model.task(_merge(ro.obs))
+            e = self.model.task(flatten(ro.obs))
             a = ro.actions.reshape(T * N, -1)
             v_next = self.model.value(zn, e).view(T, N)
             alive = 1.0 - ro.terminated
@@ -200,7 +200,7 @@ class M3PO:
     ) -> tuple[torch.Tensor, dict[str, float]]:
         c = self.cfg
         T, n = ro.T, len(idx)
-        obs = _merge(index(ro.obs, (slice(None), idx)))
+        obs = flatten(index(ro.obs, (slice(None), idx)))
         z, e = self.model.encode(obs)
         mean, log_std = self.model.policy(z, e)
         actions = ro.actions[:, idx].reshape(T * n, -1)
@@ -272,13 +272,6 @@ class M3PO:
         self.model.load_state_dict(state["model"])
         self.optim.load_state_dict(state["optim"])
         self.bonus_scale.load_state_dict(state["bonus_scale"])
-
-
-def _merge(obs: Any) -> Any:
-    """(T, N, …) -> (T*N, …) through nested dicts."""
-    if isinstance(obs, dict):
-        return {k: _merge(v) for k, v in obs.items()}
-    return obs.reshape(-1, *obs.shape[2:])
 
 
 def _gae(

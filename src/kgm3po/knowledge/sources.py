@@ -43,6 +43,7 @@ class GraphSource(ABC):
         self.env, self.cfg = env, cfg
         scene = env.sim.scene
         self.instances: list[str] = list(scene.instances)
+        self.ids = {name: i for i, name in enumerate(self.instances)}
         self.robot_id = scene.instance_id("robot")
         self.beliefs: dict[str, Belief] = {}
         self.movable: set[int] = set()
@@ -50,7 +51,7 @@ class GraphSource(ABC):
 
     def bind_objects(self, objects: dict[str, Any]) -> None:
         """The task's objects for this episode (labels, affordances)."""
-        self.movable = {self.instances.index(n) for n, info in objects.items() if "movable" in info.affordances}
+        self.movable = {self.ids[n] for n, info in objects.items() if "movable" in info.affordances}
 
     @abstractmethod
     def reset(self, wrist: Frame) -> dict[str, Belief]:
@@ -63,7 +64,7 @@ class GraphSource(ABC):
     def _visibility(self, pixels: dict[int, int], step: int) -> None:
         need = self.cfg.perception.min_pixels
         for name, belief in self.beliefs.items():
-            belief.visible = pixels.get(self.instances.index(name), 0) >= need
+            belief.visible = pixels.get(self.ids[name], 0) >= need
             if belief.visible:
                 belief.last_seen = step
 
@@ -174,7 +175,7 @@ class GroundTruthSource(GraphSource):
 
     def step(self, wrist: Frame, step: int, refresh: bool) -> dict[str, Belief]:
         for name, belief in self.beliefs.items():
-            if self.instances.index(name) in self.movable or refresh:
+            if self.ids[name] in self.movable or refresh:
                 belief.box = self._box(name)
                 if np.linalg.norm(belief.box.centre - self._anchor[name]) > self.cfg.perception.move_threshold:
                     belief.moved = True
