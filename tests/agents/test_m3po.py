@@ -7,8 +7,9 @@ import pytest
 import torch
 
 from kgm3po.agents import make_agent
+from kgm3po.agents.actor_critic import gae
 from kgm3po.agents.common import TwoHot
-from kgm3po.agents.m3po import M3POConfig, _gae
+from kgm3po.agents.m3po import M3POConfig
 from kgm3po.agents.planner import PlannerConfig, plan
 from kgm3po.agents.rollout import Rollout
 from kgm3po.envs.vector import make_vector_env
@@ -100,13 +101,12 @@ def test_two_hot_round_trip():
 
 
 def test_gae_bootstraps_truncation_but_not_termination():
-    c = M3POConfig(gamma=0.5, gae_lambda=1.0)
     r = torch.tensor([[1.0], [1.0]])
     v = torch.zeros(2, 1)
     nv = torch.tensor([[0.0], [4.0]])
     term = torch.tensor([[0.0], [1.0]])
     trunc = torch.zeros(2, 1)
-    adv = _gae(r, v, nv, term, trunc, c)
+    adv = gae(r, v, nv, term, trunc, 0.5, 1.0)
     assert torch.allclose(adv[:, 0], torch.tensor([1.5, 1.0]))  # terminated: V(s') ignored
-    adv = _gae(r, v, nv, trunc, torch.tensor([[0.0], [1.0]]), c)
+    adv = gae(r, v, nv, trunc, torch.tensor([[0.0], [1.0]]), 0.5, 1.0)
     assert torch.allclose(adv[:, 0], torch.tensor([2.5, 3.0]))  # truncated: 1 + 0.5 * 4 at the end

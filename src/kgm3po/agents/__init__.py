@@ -1,26 +1,64 @@
-"""Agents (DESIGN §7, §8): M3PO / KG-M3PO so far; every agent acts for a batch of envs and learns."""
+"""Agents (DESIGN §7, §8): every agent acts for a batch of envs and learns from the rollouts it is given.
+
+The interface the trainer relies on: ``cfg.rollout`` (steps per env per update), ``progress`` (fraction of
+the budget, set by the trainer for schedules), ``act(obs, deterministic, rng) -> (actions, extras)``,
+``update(rollout) -> metrics``, ``state_dict()`` / ``load_state_dict()``, and ``collector`` — ``"vector"``
+(the trainer's vector env) or ``"ray"`` (IMPALA: Ray actors collect with copies of the policy).
+"""
 
 from __future__ import annotations
 
-from dataclasses import fields, replace
+import importlib
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import gymnasium as gym
 
-from kgm3po.agents.m3po import M3PO, M3POConfig
+OBS_MODES = ("camera", "camera+kg", "state")
+"""Regimes a baseline can train on (``state``: privileged object poses, no image — an upper bound)."""
 
-AGENTS: dict[str, tuple[type, type, str]] = {
-    "m3po": (M3PO, M3POConfig, "camera"),
-    "kg-m3po": (M3PO, M3POConfig, "camera+kg"),
+
+@dataclass(frozen=True)
+class AgentSpec:
+    module: str
+    """Module under ``kgm3po.agents`` (imported on first use: SAC pulls in torchrl, IMPALA Ray)."""
+    cls: str
+    config: str
+    obs: str | None
+    """The observation regime the agent implies, or None when ``--obs`` chooses it."""
+
+    def load(self) -> tuple[type, type]:
+        mod = importlib.import_module(f"kgm3po.agents.{self.module}")
+        return getattr(mod, self.cls), getattr(mod, self.config)
+
+
+AGENTS: dict[str, AgentSpec] = {
+    "m3po": AgentSpec("m3po", "M3PO", "M3POConfig", "camera"),
+    "kg-m3po": AgentSpec("m3po", "M3PO", "M3POConfig", "camera+kg"),
+    "ppo": AgentSpec("ppo", "PPO", "PPOConfig", None),
+    "sac": AgentSpec("sac", "SAC", "SACConfig", None),
+    "impala": AgentSpec("impala", "IMPALA", "IMPALAConfig", None),
 }
-"""name -> (agent class, config class, observation regime it implies)."""
+"""name -> where the agent and its config live, and the observation regime it implies."""
+
+DEFAULT_OBS = "camera"
+"""The regime of a baseline trained without ``--obs`` (the unadorned baseline)."""
 
 
-def agent_obs(name: str) -> str:
-    """The observation mode an agent trains on (``kg-m3po`` implies ``camera+kg``)."""
+def agent_obs(name: str, obs: str | None = None) -> str:
+    """The observation mode an agent trains on: ``kg-m3po`` implies ``camera+kg``, ``m3po`` ``camera``;
+    the baselines take ``obs`` (default ``camera``)."""
     if name not in AGENTS:
         raise ValueError(f"unknown agent {name!r}; valid agents: {', '.join(AGENTS)}")
-    return AGENTS[name][2]
+    if obs is not None and obs not in OBS_MODES:
+        raise ValueError(f"unknown obs mode {obs!r}; valid: {', '.join(OBS_MODES)}")
+    fixed = AGENTS[name].obs
+    if fixed is not None:
+        if obs is not None and obs != fixed:
+            other = "kg-m3po" if name == "m3po" else "m3po"
+            raise ValueError(f"agent {name} always uses obs {fixed}; use --agent {other} for obs {obs}")
+        return fixed
+    return obs or DEFAULT_OBS
 
 
 def make_agent(
@@ -28,7 +66,7 @@ def make_agent(
 ):
     """Build an agent with its default config, top-level fields overridden by ``overrides``."""
     agent_obs(name)
-    cls, cfg_cls, _ = AGENTS[name]
+    cls, cfg_cls = AGENTS[name].load()
     overrides = dict(overrides or {})
     valid = {f.name for f in fields(cfg_cls)}
     unknown = sorted(set(overrides) - valid)
@@ -40,4 +78,4 @@ def make_agent(
     return agent
 
 
-__all__ = ["AGENTS", "M3PO", "M3POConfig", "agent_obs", "make_agent"]
+__all__ = ["AGENTS", "OBS_MODES", "AgentSpec", "agent_obs", "make_agent"]

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from kgm3po.agents.actor_critic import gae
 from kgm3po.agents.common import RunningScale, TwoHot, gaussian_entropy, gaussian_log_prob, linear_schedule
 from kgm3po.agents.planner import PlannerConfig, plan
 from kgm3po.agents.rollout import Rollout, flatten, index
@@ -91,6 +92,7 @@ class M3PO:
     """The agent: acts for a batch of envs, learns from full rollouts."""
 
     name = "m3po"
+    collector = "vector"
 
     def __init__(self, obs_space: gym.spaces.Dict, action_dim: int, num_tasks: int, cfg: M3POConfig) -> None:
         self.cfg = cfg
@@ -161,8 +163,10 @@ class M3PO:
             scale = self.bonus_scale.update(gap)
             bonus = (gap / max(scale, 1e-6)).clamp(0.0, c.bonus_max)
             values = ro.extras["value"]
-            adv = _gae(ro.rewards + self.beta * bonus, values, v_next, ro.terminated, ro.truncated, c)
-            returns = _gae(ro.rewards, values, v_next, ro.terminated, ro.truncated, c) + values
+            adv = gae(
+                ro.rewards + self.beta * bonus, values, v_next, ro.terminated, ro.truncated, c.gamma, c.gae_lambda
+            )
+            returns = gae(ro.rewards, values, v_next, ro.terminated, ro.truncated, c.gamma, c.gae_lambda) + values
         stats: dict[str, list[float]] = {}
         envs_per_mb = max(N // c.minibatches, 1)
         for _ in range(c.epochs):
@@ -272,23 +276,3 @@ class M3PO:
         self.model.load_state_dict(state["model"])
         self.optim.load_state_dict(state["optim"])
         self.bonus_scale.load_state_dict(state["bonus_scale"])
-
-
-def _gae(
-    rewards: torch.Tensor,
-    values: torch.Tensor,
-    next_values: torch.Tensor,
-    terminated: torch.Tensor,
-    truncated: torch.Tensor,
-    c: M3POConfig,
-) -> torch.Tensor:
-    """GAE advantages; ``next_values`` are V of the true next observations (so truncation bootstraps)."""
-    T = rewards.shape[0]
-    adv = torch.zeros_like(rewards)
-    last = torch.zeros_like(rewards[0])
-    for t in reversed(range(T)):
-        delta = rewards[t] + c.gamma * (1 - terminated[t]) * next_values[t] - values[t]
-        cont = 1 - torch.clamp(terminated[t] + truncated[t], max=1.0)
-        last = delta + c.gamma * c.gae_lambda * cont * last
-        adv[t] = last
-    return adv

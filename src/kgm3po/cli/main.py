@@ -147,6 +147,13 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--task", type=_choice("task", [*TASKS, "all"]), default="pick-cube", help="a task id or all")
     tr.add_argument("--robot", type=_choice("robot", list(ROBOTS)), default="franka")
     tr.add_argument("--agent", type=_choice("agent", list(AGENTS)), default="kg-m3po")
+    tr.add_argument(
+        "--obs",
+        type=_choice("obs mode", ["camera", "camera+kg", "state"]),
+        default=None,
+        help="observation regime of ppo / sac / impala (default camera; state = privileged object poses); "
+        "m3po and kg-m3po imply theirs",
+    )
     tr.add_argument("--steps", type=_positive("--steps"), default=20_000, help="env-step budget")
     tr.add_argument("--num-envs", type=_positive("--num-envs"), default=8)
     tr.add_argument("--workers", type=int, default=None, help="env worker processes (default: one per core)")
@@ -159,6 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="agent setting, e.g. planner=false")
     tr.add_argument("--no-video", action="store_true")
     tr.add_argument("--update-threads", type=int, default=0, help="torch threads in updates (0: one per core)")
+    tr.add_argument("--ray-address", default=None, help="impala: the Ray cluster to join (default: a local one)")
     tr.add_argument("--out", type=Path, default=None, help="run directory (default runs/<agent>-<task>-<robot>-<time>)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
     ev = sub.add_parser("eval", help="evaluate a run's newest checkpoint (deterministic policy)")
@@ -309,6 +317,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         task=args.task,
         robot=args.robot,
         agent=args.agent,
+        obs=args.obs or "",
         steps=args.steps,
         num_envs=args.num_envs,
         workers=args.workers,
@@ -321,6 +330,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         video=not args.no_video,
         update_threads=args.update_threads,
         agent_config=_agent_settings(args.set),
+        ray_address=args.ray_address,
     )
     run = train(cfg, out=args.out, resume=args.resume)
     summary = json.loads((run / "eval.json").read_text())

@@ -25,6 +25,8 @@ class ObservationEncoder(nn.Module):
     ``s_t = [W_I f_ψ(rgb) ‖ W_K h_φ(graph, goal) ‖ W_T goal ‖ proprio]``. Camera-only (``use_graph=False``; a
     ``graph`` entry in the space or the batch is then ignored) drops ``W_K q``. ``proprio`` is passed raw;
     ``task_id`` is not used (agents add their own task one-hot or embedding). ``out_dim`` is the width of ``s_t``.
+    A privileged ``state`` observation (the envs' ``obs_mode="state"``: object poses, no image) takes the
+    image's place through a two-layer MLP — an upper-bound regime for the baselines, not part of the design.
     """
 
     def __init__(self, obs_space: gym.spaces.Dict, cfg: EncoderConfig | str | None = None) -> None:
@@ -32,14 +34,19 @@ class ObservationEncoder(nn.Module):
         cfg = encoder_config(cfg)
         self.cfg = cfg
         spaces = obs_space.spaces
-        missing = [k for k in ("rgb", "proprio", "goal") if k not in spaces]
+        view = "rgb" if "rgb" in spaces or "state" not in spaces else "state"
+        missing = [k for k in (view, "proprio", "goal") if k not in spaces]
         if missing:
             raise ValueError(
-                f"observation space lacks {', '.join(missing)} (ObservationEncoder needs rgb, proprio, goal)"
+                f"observation space lacks {', '.join(missing)} (ObservationEncoder needs rgb or state, proprio, goal)"
             )
-        rgb_shape = spaces["rgb"].shape
         goal_dim, prop_dim = spaces["goal"].shape[-1], spaces["proprio"].shape[-1]
-        self.image = ImageEncoder(tuple(rgb_shape[-3:]), cfg.image_channels, cfg.image_dim)
+        self.view = view
+        if view == "rgb":
+            self.image: nn.Module = ImageEncoder(tuple(spaces["rgb"].shape[-3:]), cfg.image_channels, cfg.image_dim)
+        else:
+            d = spaces["state"].shape[-1]
+            self.image = nn.Sequential(nn.Linear(d, cfg.image_dim), nn.ReLU(), nn.Linear(cfg.image_dim, cfg.image_dim))
         self.w_image = nn.Linear(cfg.image_dim, cfg.image_proj)
         self.graph: GraphEncoder | None = None
         self.w_knowledge: nn.Linear | None = None
@@ -67,7 +74,7 @@ class ObservationEncoder(nn.Module):
     def forward(self, obs: Mapping[str, Any]) -> torch.Tensor:
         """``s_t`` [B, out_dim] from a batched observation dict of tensors (see ``obs_to_torch``)."""
         goal = obs["goal"].float()
-        parts = [self.w_image(self.image(obs["rgb"]))]
+        parts = [self.w_image(self.image(obs["rgb"] if self.view == "rgb" else obs["state"].float()))]
         if self.graph is not None:
             parts.append(self.w_knowledge(self.graph(obs["graph"], goal)))
         parts += [self.text(goal), obs["proprio"].float()]

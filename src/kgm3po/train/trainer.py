@@ -17,7 +17,6 @@ import os
 import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -26,12 +25,10 @@ import torch
 from tqdm import tqdm
 
 from kgm3po.agents import agent_obs, make_agent
-from kgm3po.agents.rollout import Rollout
 from kgm3po.envs.registry import make_env
-from kgm3po.envs.vector import BatchedVectorEnv
-from kgm3po.models import obs_to_torch
 from kgm3po.tasks import TASK_ORDER, task_class
 from kgm3po.train.checkpoint import CheckpointManager, capture_rng, restore_rng
+from kgm3po.train.collect import VectorCollector
 from kgm3po.train.evaluate import evaluate_agent
 from kgm3po.train.logging import RunLogger
 from kgm3po.train.run_dir import check_resume, load_config, make_run_dir, save_config, write_json
@@ -47,7 +44,7 @@ class TrainConfig:
     """A task id, or ``all`` (one agent on all five tasks of the robot, envs mixed)."""
     robot: str = "franka"
     agent: str = "kg-m3po"
-    """``kg-m3po`` (camera + scene graph) or ``m3po`` (camera only)."""
+    """``kg-m3po`` (camera + scene graph), ``m3po`` (camera only), ``ppo``, ``sac`` or ``impala``."""
     steps: int = 20_000
     """Env-step budget (all envs together)."""
     num_envs: int = 8
@@ -71,12 +68,14 @@ class TrainConfig:
     agent_config: dict[str, Any] = field(default_factory=dict)
     """Overrides of the agent's config fields (e.g. {"planner": False})."""
     obs: str = ""
-    """Filled from the agent (``kg-m3po`` -> camera+kg)."""
+    """``camera`` or ``camera+kg`` for the baselines (empty: ``camera``); implied by ``m3po`` / ``kg-m3po``."""
+    ray_address: str | None = None
+    """IMPALA: the Ray cluster to join (None: start a local Ray instance)."""
 
     def __post_init__(self) -> None:
         if self.task != "all":
             task_class(self.task)
-        self.obs = agent_obs(self.agent)
+        self.obs = agent_obs(self.agent, self.obs or None)
         for name in ("steps", "num_envs", "eval_every", "eval_episodes", "final_eval_episodes", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -86,13 +85,12 @@ class TrainConfig:
         return list(TASK_ORDER) if self.task == "all" else [self.task]
 
 
-def _vector_env(cfg: TrainConfig) -> BatchedVectorEnv:
-    tasks = cfg.tasks
-    fns = [
-        partial(make_env, tasks[i % len(tasks)], cfg.robot, obs_mode=cfg.obs, randomisation=cfg.randomisation)
-        for i in range(cfg.num_envs)
-    ]
-    return BatchedVectorEnv(fns, num_workers=cfg.workers)
+def _collector(cfg: TrainConfig, agent_collector: str, seed: int):
+    if agent_collector == "ray":
+        from kgm3po.train.ray_collect import RayCollector  # Ray is imported only by the agents that use it
+
+        return RayCollector(cfg, seed)
+    return VectorCollector(cfg, seed)
 
 
 def train(cfg: TrainConfig, out: Path | None = None, resume: bool = False, progress: bool = True) -> Path:
@@ -110,16 +108,13 @@ def train(cfg: TrainConfig, out: Path | None = None, resume: bool = False, progr
         save_config(run_dir, asdict(cfg))
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    venv = _vector_env(cfg)
-    try:
-        return _loop(cfg, run_dir, venv, rng, resume, progress)
-    finally:
-        venv.close()
+    return _loop(cfg, run_dir, rng, resume, progress)
 
 
-def _loop(cfg: TrainConfig, run_dir: Path, venv: BatchedVectorEnv, rng, resume: bool, progress: bool) -> Path:
-    obs_space = venv.single_observation_space
-    agent = make_agent(cfg.agent, obs_space, venv.single_action_space.shape[0], len(TASK_ORDER), cfg.agent_config)
+def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) -> Path:
+    env = make_env(cfg.tasks[0], cfg.robot, obs_mode=cfg.obs)  # for the spaces
+    agent = make_agent(cfg.agent, env.observation_space, env.action_space.shape[0], len(TASK_ORDER), cfg.agent_config)
+    env.close()
     ckpts = CheckpointManager(run_dir / "checkpoints")
     step, next_eval, next_ckpt, resets = 0, cfg.eval_every, cfg.checkpoint_every, 0
     resumed_from: list[int] = []
@@ -137,82 +132,77 @@ def _loop(cfg: TrainConfig, run_dir: Path, venv: BatchedVectorEnv, rng, resume: 
             restore_rng(state["rng"])
             rng.bit_generator.state = state["trainer_rng"]
     log = RunLogger(run_dir, resume_step=step if resume else None)
-    T = agent.cfg.rollout
     # One intra-op thread while acting: the env workers hold the cores then, and OpenMP threads spinning
     # against busy cores made a batch-2 conv stack 100x slower on 2 cores (0.9 ms -> 136 ms). During the
     # update the workers wait, so it may use more (``update_threads``; 1 is the safe choice on a busy machine).
     update_threads = cfg.update_threads or os.cpu_count() or 1
     torch.set_num_threads(1)
-    obs, _ = venv.reset(seed=cfg.seed + 10_000 * resets)
-    ro = Rollout(T, obs, venv.single_action_space.shape[0])
-    recent_success: deque[float] = deque(maxlen=50)
-    recent_return: deque[float] = deque(maxlen=50)
-    ep_return = np.zeros(cfg.num_envs)
-    bar = tqdm(total=cfg.steps, initial=step, disable=not progress, unit="step", dynamic_ncols=True)
-    timing = {"collect_s": 0.0, "act_s": 0.0, "update_s": 0.0}
-    t_start, step_start = time.perf_counter(), step
-    while step < cfg.steps:
-        t0 = time.perf_counter()
-        agent.progress = step / cfg.steps
-        for _ in range(T):
-            t_act = time.perf_counter()
-            action, extras = agent.act(obs_to_torch(obs), rng=rng)
-            timing["act_s"] += time.perf_counter() - t_act
-            nxt, reward, term, trunc, info = venv.step(action)
-            ro.add(obs, action, extras, reward, term, trunc, nxt, info.get("final_obs"), info.get("_final_obs"))
-            ep_return += reward
-            for i in np.flatnonzero(term | trunc):
-                recent_return.append(float(ep_return[i]))
-                recent_success.append(float(info["final_info"]["success"][i]))
-                ep_return[i] = 0.0
-            obs = nxt
-        step += T * cfg.num_envs
-        t1 = time.perf_counter()
-        torch.set_num_threads(update_threads)
-        metrics = agent.update(ro)
-        torch.set_num_threads(1)
-        ro.clear()
-        t2 = time.perf_counter()
-        timing["collect_s"] += t1 - t0
-        timing["update_s"] += t2 - t1
-        sps = (step - step_start) / (time.perf_counter() - t_start)
-        metrics.update(
-            steps_per_s=sps,
-            collect_s=timing["collect_s"],
-            act_s=timing["act_s"],
-            update_s=timing["update_s"],
-            recent_success=float(np.mean(recent_success)) if recent_success else 0.0,
-            recent_return=float(np.mean(recent_return)) if recent_return else 0.0,
+    collector = _collector(cfg, agent.collector, cfg.seed + 10_000 * resets)
+    try:
+        recent_success: deque[float] = deque(maxlen=50)
+        recent_return: deque[float] = deque(maxlen=50)
+        bar = tqdm(total=cfg.steps, initial=step, disable=not progress, unit="step", dynamic_ncols=True)
+        timing = {"collect_s": 0.0, "act_s": 0.0, "update_s": 0.0}
+        t_start, step_start = time.perf_counter(), step
+        while step < cfg.steps:
+            t0 = time.perf_counter()
+            agent.progress = step / cfg.steps
+            ro, episodes = collector.collect(agent, rng)
+            for ret, succ in episodes:
+                recent_return.append(ret)
+                recent_success.append(succ)
+            step += ro.T * ro.N
+            t1 = time.perf_counter()
+            torch.set_num_threads(update_threads)
+            metrics = agent.update(ro)
+            torch.set_num_threads(1)
+            t2 = time.perf_counter()
+            timing["collect_s"] += t1 - t0
+            timing["update_s"] += t2 - t1
+            timing["act_s"] = collector.act_s
+            sps = (step - step_start) / (time.perf_counter() - t_start)
+            metrics.update(
+                steps_per_s=sps,
+                collect_s=timing["collect_s"],
+                act_s=timing["act_s"],
+                update_s=timing["update_s"],
+                recent_success=float(np.mean(recent_success)) if recent_success else 0.0,
+                recent_return=float(np.mean(recent_return)) if recent_return else 0.0,
+            )
+            log.scalars(step, metrics)
+            bar.update(ro.T * ro.N)
+            bar.set_postfix(sps=f"{sps:.0f}", success=f"{metrics['recent_success']:.2f}", refresh=False)
+            if step >= next_eval and step < cfg.steps:
+                _evaluate(agent, cfg, log, step, cfg.eval_episodes)
+                next_eval += cfg.eval_every
+            if step >= next_ckpt and step < cfg.steps:
+                next_ckpt += cfg.checkpoint_every
+                ckpts.save(step, _state(agent, rng, step, next_eval, next_ckpt, resets, resumed_from))
+        bar.close()
+        final = _evaluate(
+            agent, cfg, log, step, cfg.final_eval_episodes, video=run_dir / "eval.mp4" if cfg.video else None
         )
-        log.scalars(step, metrics)
-        bar.update(T * cfg.num_envs)
-        bar.set_postfix(sps=f"{sps:.0f}", success=f"{metrics['recent_success']:.2f}", refresh=False)
-        if step >= next_eval and step < cfg.steps:
-            _evaluate(agent, cfg, log, step, cfg.eval_episodes)
-            next_eval += cfg.eval_every
-        if step >= next_ckpt and step < cfg.steps:
-            next_ckpt += cfg.checkpoint_every
-            ckpts.save(step, _state(agent, rng, step, next_eval, next_ckpt, resets, resumed_from))
-    bar.close()
-    final = _evaluate(agent, cfg, log, step, cfg.final_eval_episodes, video=run_dir / "eval.mp4" if cfg.video else None)
-    summary = {
-        "step": step,
-        "resumed_from": resumed_from,
-        "tasks": final,
-        "success_rate": float(np.mean([r["success_rate"] for r in final.values()])),
-        "mean_return": float(np.mean([r["mean_return"] for r in final.values()])),
-        "normalized_score": float(np.mean([r["normalized_score"] for r in final.values()])),
-        "wall_s": round(timing["collect_s"] + timing["update_s"], 2),
-        "collect_s": round(timing["collect_s"], 2),
-        "act_and_plan_s": round(timing["act_s"], 2),
-        "update_s": round(timing["update_s"], 2),
-        "steps_per_s": round((step - step_start) / max(timing["collect_s"] + timing["update_s"], 1e-9), 1),
-    }
-    write_json(run_dir / "eval.json", summary)
-    # saved after the final evaluation: a run killed during it resumes from the previous checkpoint
-    ckpts.save(step, _state(agent, rng, step, next_eval, next_ckpt, resets, resumed_from))
-    log.close()
-    return run_dir
+        summary = {
+            "step": step,
+            "resumed_from": resumed_from,
+            "tasks": final,
+            "success_rate": float(np.mean([r["success_rate"] for r in final.values()])),
+            "mean_return": float(np.mean([r["mean_return"] for r in final.values()])),
+            "normalized_score": float(np.mean([r["normalized_score"] for r in final.values()])),
+            "wall_s": round(timing["collect_s"] + timing["update_s"], 2),
+            "collect_s": round(timing["collect_s"], 2),
+            "act_and_plan_s": round(timing["act_s"], 2),
+            "update_s": round(timing["update_s"], 2),
+            "steps_per_s": round((step - step_start) / max(timing["collect_s"] + timing["update_s"], 1e-9), 1),
+        }
+        write_json(run_dir / "eval.json", summary)
+        # saved after the final evaluation: a run killed during it resumes from the previous checkpoint
+        ckpts.save(step, _state(agent, rng, step, next_eval, next_ckpt, resets, resumed_from))
+        log.close()
+        return run_dir
+
+    finally:
+        collector.close()
 
 
 def _evaluate(agent, cfg: TrainConfig, log: RunLogger, step: int, episodes: int, video: Path | None = None) -> dict:
@@ -249,7 +239,6 @@ def _state(agent, rng, step: int, next_eval: int, next_ckpt: int, resets: int, r
 def load_run(run_dir: Path) -> tuple[TrainConfig, Any]:
     """The config and the agent (newest checkpoint) of a run directory."""
     raw = load_config(run_dir)
-    raw.pop("obs", None)
     cfg = TrainConfig(**raw)
     env = make_env(cfg.tasks[0], cfg.robot, obs_mode=cfg.obs)
     agent = make_agent(cfg.agent, env.observation_space, env.action_space.shape[0], len(TASK_ORDER), cfg.agent_config)

@@ -1,0 +1,118 @@
+"""The model-free actor-critic of PPO and IMPALA on the shared encoder, plus their shared pieces.
+
+``s = ObservationEncoder(obs)`` (image CNN, scene-graph GNN when the obs has a graph, text, normalised
+proprio), then the task — a one-hot concatenated to ``s`` (MT-PPO, DESIGN §8) or a learned embedding
+(IMPALA) — then a policy head ``N(tanh(mu(x)), exp(log_std))`` and a value head ``V(x)``, both MLPs on the same
+``x = [s ‖ task]``, so the policy and value losses both reach the encoder (and the GNN).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import torch
+from torch import nn
+
+from kgm3po.agents.common import mlp
+from kgm3po.agents.rollout import Rollout, index
+from kgm3po.models import EncoderConfig, ObservationEncoder
+
+
+class RunningNorm(nn.Module):
+    """Running mean / variance of a feature vector (parallel Welford); its state lives in buffers, so it is
+    checkpointed with the model. ``update`` is called on training batches, ``forward`` normalises."""
+
+    def __init__(self, dim: int, clip: float = 10.0, eps: float = 1e-8) -> None:
+        super().__init__()
+        self.clip, self.eps = clip, eps
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("var", torch.ones(dim))
+        self.register_buffer("count", torch.tensor(eps, dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        x = x.reshape(-1, x.shape[-1]).double()
+        n, mean, var = x.shape[0], x.mean(0), x.var(0, unbiased=False)
+        total = self.count + n
+        delta = mean - self.mean.double()
+        new_mean = self.mean.double() + delta * n / total
+        m2 = self.var.double() * self.count + var * n + delta**2 * self.count * n / total
+        self.mean.copy_(new_mean.float())
+        self.var.copy_((m2 / total).float())
+        self.count.copy_(total)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return ((x.float() - self.mean) / torch.sqrt(self.var + self.eps)).clamp(-self.clip, self.clip)
+
+
+class ActorCritic(nn.Module):
+    """Shared encoder, task conditioning, Gaussian policy and scalar value."""
+
+    def __init__(
+        self,
+        obs_space: gym.spaces.Dict,
+        action_dim: int,
+        num_tasks: int,
+        hidden: int = 256,
+        task_embedding: int = 0,
+        log_std_init: float = -0.5,
+        normalize_obs: bool = True,
+    ) -> None:
+        """``task_embedding`` 0 concatenates the task one-hot; > 0 learns an embedding of that width (max-norm 1)."""
+        super().__init__()
+        self.encoder = ObservationEncoder(obs_space, EncoderConfig(use_graph="graph" in obs_space.spaces))
+        self.norm = RunningNorm(self.encoder.proprio_dim) if normalize_obs else None
+        self.task_emb = nn.Embedding(num_tasks, task_embedding, max_norm=1.0) if task_embedding else None
+        width = self.encoder.out_dim + (task_embedding or num_tasks)
+        self.mu = mlp(width, hidden, action_dim)
+        self.v = mlp(width, hidden, 1)
+        self.log_std = nn.Parameter(torch.full((action_dim,), log_std_init))
+
+    def normalize(self, obs: dict) -> dict:
+        return obs if self.norm is None else {**obs, "proprio": self.norm(obs["proprio"])}
+
+    def features(self, obs: dict) -> torch.Tensor:
+        """``x = [s ‖ task]`` of a batch."""
+        task = obs["task_id"].float()
+        t = self.task_emb(task.argmax(-1)) if self.task_emb is not None else task
+        return torch.cat([self.encoder(self.normalize(obs)), t], -1)
+
+    def forward(self, obs: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(mean, log_std, value) of a batch."""
+        x = self.features(obs)
+        mean = torch.tanh(self.mu(x))
+        return mean, self.log_std.clamp(-5.0, 1.0).expand_as(mean), self.v(x).squeeze(-1)
+
+
+def gae(
+    rewards: torch.Tensor,
+    values: torch.Tensor,
+    next_values: torch.Tensor,
+    terminated: torch.Tensor,
+    truncated: torch.Tensor,
+    gamma: float,
+    lam: float,
+) -> torch.Tensor:
+    """(T, N) GAE advantages; ``next_values`` are V of the true next observations, so a truncated episode
+    bootstraps from its final observation and a terminated one does not."""
+    adv = torch.zeros_like(rewards)
+    last = torch.zeros_like(rewards[0])
+    for t in reversed(range(rewards.shape[0])):
+        delta = rewards[t] + gamma * (1 - terminated[t]) * next_values[t] - values[t]
+        cont = 1 - torch.clamp(terminated[t] + truncated[t], max=1.0)
+        last = delta + gamma * lam * cont * last
+        adv[t] = last
+    return adv
+
+
+def next_values(ro: Rollout, value_fn) -> torch.Tensor:
+    """(T, N) values of the true next observations: the stored value of the next step within an episode,
+    ``value_fn(next_obs)`` at episode ends and for the rollout's last step."""
+    v = ro.extras["value"]
+    out = torch.empty_like(v)
+    out[:-1] = v[1:]
+    need = (ro.terminated + ro.truncated) > 0
+    need[-1] = True
+    t, n = need.nonzero(as_tuple=True)
+    with torch.no_grad():
+        out[t, n] = value_fn(index(ro.next_obs, (t, n)))
+    return out

@@ -1,0 +1,81 @@
+"""Experience collection for the trainer: a collector hands the agent's actions to envs and returns rollouts.
+
+``VectorCollector`` steps the trainer's batched vector env (every agent but IMPALA); the Ray collector of
+``ray_collect.py`` gathers rollouts from Ray actors. Both return ``(Rollout, finished episodes)`` where each
+finished episode is ``(return, success)``.
+"""
+
+from __future__ import annotations
+
+import time
+from functools import partial
+from typing import Any
+
+import numpy as np
+
+from kgm3po.agents.rollout import Rollout
+from kgm3po.envs.registry import make_env
+from kgm3po.envs.vector import BatchedVectorEnv
+from kgm3po.models import obs_to_torch
+
+Episode = tuple[float, float]
+"""(return, success) of one finished episode."""
+
+
+def env_fns(tasks: list[str], robot: str, obs: str, randomisation: str, num_envs: int, offset: int = 0) -> list:
+    """Constructors of ``num_envs`` envs, tasks interleaved (env ``offset + i`` gets task ``(offset + i) % len``)."""
+    return [
+        partial(make_env, tasks[(offset + i) % len(tasks)], robot, obs_mode=obs, randomisation=randomisation)
+        for i in range(num_envs)
+    ]
+
+
+class RolloutStepper:
+    """Steps a vector env with an agent for T steps into a rollout, tracking episode returns; used by the
+    trainer's collector and by each IMPALA actor."""
+
+    def __init__(self, venv: BatchedVectorEnv, seed: int) -> None:
+        self.venv = venv
+        self.obs, _ = venv.reset(seed=seed)
+        self.ep_return = np.zeros(venv.num_envs)
+        self.ro: Rollout | None = None
+        self.act_s = 0.0
+
+    def run(self, agent: Any, T: int, rng: np.random.Generator) -> tuple[Rollout, list[Episode]]:
+        if self.ro is None or self.ro.T != T:
+            self.ro = Rollout(T, self.obs, self.venv.single_action_space.shape[0])
+        ro, episodes = self.ro, []
+        ro.clear()
+        for _ in range(T):
+            t0 = time.perf_counter()
+            action, extras = agent.act(obs_to_torch(self.obs), rng=rng)
+            self.act_s += time.perf_counter() - t0
+            nxt, reward, term, trunc, info = self.venv.step(action)
+            ro.add(self.obs, action, extras, reward, term, trunc, nxt, info.get("final_obs"), info.get("_final_obs"))
+            self.ep_return += reward
+            for i in np.flatnonzero(term | trunc):
+                episodes.append((float(self.ep_return[i]), float(info["final_info"]["success"][i])))
+                self.ep_return[i] = 0.0
+            self.obs = nxt
+        return ro, episodes
+
+
+class VectorCollector:
+    """The trainer's own vector env (``num_envs`` envs over ``workers`` processes)."""
+
+    def __init__(self, cfg: Any, seed: int) -> None:
+        fns = env_fns(cfg.tasks, cfg.robot, cfg.obs, cfg.randomisation, cfg.num_envs)
+        self.venv = BatchedVectorEnv(fns, num_workers=cfg.workers)
+        self.stepper = RolloutStepper(self.venv, seed)
+        self.observation_space = self.venv.single_observation_space
+        self.action_dim = self.venv.single_action_space.shape[0]
+
+    @property
+    def act_s(self) -> float:
+        return self.stepper.act_s
+
+    def collect(self, agent: Any, rng: np.random.Generator) -> tuple[Rollout, list[Episode]]:
+        return self.stepper.run(agent, agent.cfg.rollout, rng)
+
+    def close(self) -> None:
+        self.venv.close()
