@@ -112,6 +112,10 @@ def test_bench_env_with_the_graph_reports_its_share():
         (["graph-eval", "--source", "lidar"], "valid graph sources: perception, ground_truth"),
         (["graph", "--noise", "loud", "--out", "x"], "valid graph noise presets: clean, low, high"),
         (["expert", "--episodes", "-3"], "positive integer"),
+        (["train", "--agent", "dqn"], "valid agents: m3po, kg-m3po, ppo, sac, impala"),
+        (["train", "--agent", "ppo", "--obs", "lidar"], "valid obs modes: camera, camera+kg, state"),
+        (["train", "--agent", "m3po", "--obs", "camera+kg"], "use --agent kg-m3po for obs camera+kg"),
+        (["train", "--agent", "ppo", "--set", "horizon=3"], "unknown ppo setting(s) horizon"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_code_2(args, needle):

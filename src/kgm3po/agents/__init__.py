@@ -61,21 +61,26 @@ def agent_obs(name: str, obs: str | None = None) -> str:
     return obs or DEFAULT_OBS
 
 
-def make_agent(
-    name: str, obs_space: gym.spaces.Dict, action_dim: int, num_tasks: int, overrides: dict[str, Any] | None = None
-):
-    """Build an agent with its default config, top-level fields overridden by ``overrides``."""
+def agent_config(name: str, overrides: dict[str, Any] | None = None):
+    """The agent's default config with top-level fields overridden; unknown fields are a one-line error."""
     agent_obs(name)
-    cls, cfg_cls = AGENTS[name].load()
+    _, cfg_cls = AGENTS[name].load()
     overrides = dict(overrides or {})
     valid = {f.name for f in fields(cfg_cls)}
     unknown = sorted(set(overrides) - valid)
     if unknown:
         raise ValueError(f"unknown {name} setting(s) {', '.join(unknown)}; valid: {', '.join(sorted(valid))}")
-    cfg = replace(cfg_cls(), **overrides)
-    agent = cls(obs_space, action_dim, num_tasks, cfg)
+    return replace(cfg_cls(), **overrides)
+
+
+def make_agent(
+    name: str, obs_space: gym.spaces.Dict, action_dim: int, num_tasks: int, overrides: dict[str, Any] | None = None
+):
+    """Build an agent with its default config, top-level fields overridden by ``overrides``."""
+    cfg = agent_config(name, overrides)
+    agent = AGENTS[name].load()[0](obs_space, action_dim, num_tasks, cfg)
     agent.name = name
     return agent
 
 
-__all__ = ["AGENTS", "OBS_MODES", "AgentSpec", "agent_obs", "make_agent"]
+__all__ = ["AGENTS", "OBS_MODES", "AgentSpec", "agent_config", "agent_obs", "make_agent"]

@@ -12,36 +12,8 @@ import gymnasium as gym
 import torch
 from torch import nn
 
-from kgm3po.agents.common import mlp
-from kgm3po.agents.rollout import Rollout, index
+from kgm3po.agents.common import RunningNorm, mlp
 from kgm3po.models import EncoderConfig, ObservationEncoder
-
-
-class RunningNorm(nn.Module):
-    """Running mean / variance of a feature vector (parallel Welford); its state lives in buffers, so it is
-    checkpointed with the model. ``update`` is called on training batches, ``forward`` normalises."""
-
-    def __init__(self, dim: int, clip: float = 10.0, eps: float = 1e-8) -> None:
-        super().__init__()
-        self.clip, self.eps = clip, eps
-        self.register_buffer("mean", torch.zeros(dim))
-        self.register_buffer("var", torch.ones(dim))
-        self.register_buffer("count", torch.tensor(eps, dtype=torch.float64))
-
-    @torch.no_grad()
-    def update(self, x: torch.Tensor) -> None:
-        x = x.reshape(-1, x.shape[-1]).double()
-        n, mean, var = x.shape[0], x.mean(0), x.var(0, unbiased=False)
-        total = self.count + n
-        delta = mean - self.mean.double()
-        new_mean = self.mean.double() + delta * n / total
-        m2 = self.var.double() * self.count + var * n + delta**2 * self.count * n / total
-        self.mean.copy_(new_mean.float())
-        self.var.copy_((m2 / total).float())
-        self.count.copy_(total)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return ((x.float() - self.mean) / torch.sqrt(self.var + self.eps)).clamp(-self.clip, self.clip)
 
 
 class ActorCritic(nn.Module):
@@ -102,17 +74,3 @@ def gae(
         last = delta + gamma * lam * cont * last
         adv[t] = last
     return adv
-
-
-def next_values(ro: Rollout, value_fn) -> torch.Tensor:
-    """(T, N) values of the true next observations: the stored value of the next step within an episode,
-    ``value_fn(next_obs)`` at episode ends and for the rollout's last step."""
-    v = ro.extras["value"]
-    out = torch.empty_like(v)
-    out[:-1] = v[1:]
-    need = (ro.terminated + ro.truncated) > 0
-    need[-1] = True
-    t, n = need.nonzero(as_tuple=True)
-    with torch.no_grad():
-        out[t, n] = value_fn(index(ro.next_obs, (t, n)))
-    return out

@@ -1,4 +1,5 @@
-"""Pieces the agents share: MLPs, SimNorm, symlog two-hot regression, Gaussian policy heads, schedules."""
+"""Pieces the agents share: MLPs, SimNorm, symlog two-hot regression, Gaussian policy heads, schedules,
+running scales and observation normalisation."""
 
 from __future__ import annotations
 
@@ -105,3 +106,30 @@ class RunningScale:
 
     def load_state_dict(self, state: dict) -> None:
         self.value, self.initialised = float(state["value"]), bool(state["initialised"])
+
+
+class RunningNorm(nn.Module):
+    """Running mean / variance of a feature vector (parallel Welford); its state lives in buffers, so it is
+    checkpointed with the model. ``update`` is called on training batches, ``forward`` normalises."""
+
+    def __init__(self, dim: int, clip: float = 10.0, eps: float = 1e-8) -> None:
+        super().__init__()
+        self.clip, self.eps = clip, eps
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("var", torch.ones(dim))
+        self.register_buffer("count", torch.tensor(eps, dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        x = x.reshape(-1, x.shape[-1]).double()
+        n, mean, var = x.shape[0], x.mean(0), x.var(0, unbiased=False)
+        total = self.count + n
+        delta = mean - self.mean.double()
+        new_mean = self.mean.double() + delta * n / total
+        m2 = self.var.double() * self.count + var * n + delta**2 * self.count * n / total
+        self.mean.copy_(new_mean.float())
+        self.var.copy_((m2 / total).float())
+        self.count.copy_(total)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return ((x.float() - self.mean) / torch.sqrt(self.var + self.eps)).clamp(-self.clip, self.clip)

@@ -30,7 +30,7 @@ from torch import nn
 from kgm3po.agents.actor_critic import gae
 from kgm3po.agents.common import RunningScale, TwoHot, gaussian_entropy, gaussian_log_prob, linear_schedule
 from kgm3po.agents.planner import PlannerConfig, plan
-from kgm3po.agents.rollout import Rollout, flatten, index
+from kgm3po.agents.rollout import Rollout, flatten, index, next_step
 from kgm3po.agents.world_model import WorldModel, model_size
 from kgm3po.models import EncoderConfig
 
@@ -191,12 +191,7 @@ class M3PO:
         observations: the next step's latent within an episode, freshly encoded at episode ends and for the
         rollout's last step."""
         z = ro.extras["latent"]
-        zn = torch.empty_like(z)
-        zn[:-1] = z[1:]
-        need = (ro.terminated + ro.truncated) > 0
-        need[-1] = True
-        t, n = need.nonzero(as_tuple=True)
-        zn[t, n] = self.model.encode(index(ro.next_obs, (t, n)))[0]
+        zn = next_step(ro, z, lambda o: self.model.encode(o)[0])
         return z.reshape(ro.T * ro.N, -1), zn.reshape(ro.T * ro.N, -1)
 
     def _loss(

@@ -18,9 +18,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from kgm3po.agents.actor_critic import ActorCritic, gae, next_values
+from kgm3po.agents.actor_critic import ActorCritic, gae
 from kgm3po.agents.common import gaussian_entropy, gaussian_log_prob
-from kgm3po.agents.rollout import Rollout, flatten, index
+from kgm3po.agents.rollout import Rollout, flatten, index, next_step
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ class PPO:
             for g in self.optim.param_groups:
                 g["lr"] = c.lr * max(1.0 - self.progress, 0.0)
         values = ro.extras["value"]
-        v_next = next_values(ro, lambda o: self.model(o)[2])
+        v_next = next_step(ro, values, lambda o: self.model(o)[2])
         adv = gae(ro.rewards, values, v_next, ro.terminated, ro.truncated, c.gamma, c.gae_lambda)
         returns = (adv + values).reshape(-1)
         adv, values = adv.reshape(-1), values.reshape(-1)

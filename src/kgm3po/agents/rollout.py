@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -41,6 +42,20 @@ def index(obs: Any, idx: Any) -> Any:
     if isinstance(obs, dict):
         return {k: index(v, idx) for k, v in obs.items()}
     return obs[idx]
+
+
+def next_step(ro: Rollout, stored: torch.Tensor, fn: Callable[[Any], torch.Tensor]) -> torch.Tensor:
+    """A per-step quantity of the true next observations, (T, N, ...): within an episode the ``stored`` value of
+    the next step (computed at act time with the same parameters), ``fn(next_obs)`` freshly at episode ends
+    (the final observation, not the reset one) and for the rollout's last step."""
+    out = torch.empty_like(stored)
+    out[:-1] = stored[1:]
+    need = (ro.terminated + ro.truncated) > 0
+    need[-1] = True
+    t, n = need.nonzero(as_tuple=True)
+    with torch.no_grad():
+        out[t, n] = fn(index(ro.next_obs, (t, n)))
+    return out
 
 
 def flatten(obs: Any) -> Any:
@@ -91,3 +106,27 @@ class Rollout:
 
     def clear(self) -> None:
         self.t = 0
+
+
+def _cat(parts: list[Any]) -> Any:
+    if isinstance(parts[0], dict):
+        return {k: _cat([p[k] for p in parts]) for k in parts[0]}
+    return torch.cat(parts, dim=1)
+
+
+def concat(rollouts: list[Rollout]) -> Rollout:
+    """One rollout of the given ones side by side along the env axis (same T; observations and extras too)."""
+    if not rollouts:
+        raise ValueError("concat needs at least one rollout")
+    T = rollouts[0].T
+    if any(r.T != T for r in rollouts) or any(r.t != r.T for r in rollouts):
+        raise ValueError(f"concat needs full rollouts of one length, got T={[r.T for r in rollouts]}")
+    keys = set(rollouts[0].extras)
+    if any(set(r.extras) != keys for r in rollouts):
+        raise ValueError("concat needs rollouts with the same extras")
+    out = Rollout.__new__(Rollout)
+    out.T, out.N, out.t = T, sum(r.N for r in rollouts), T
+    for name in ("obs", "next_obs", "actions", "rewards", "terminated", "truncated"):
+        setattr(out, name, _cat([getattr(r, name) for r in rollouts]))
+    out.extras = {k: _cat([r.extras[k] for r in rollouts]) for k in rollouts[0].extras}
+    return out

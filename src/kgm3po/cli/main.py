@@ -163,6 +163,12 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--final-eval-episodes", type=_positive("--final-eval-episodes"), default=50)
     tr.add_argument("--checkpoint-every", type=_positive("--checkpoint-every"), default=5_000)
     tr.add_argument("--randomisation", type=_choice("randomisation preset", ["default", "none"]), default="default")
+    tr.add_argument(
+        "--curriculum",
+        type=_choice("curriculum preset", ["default", "none"]),
+        default="default",
+        help="training-env curriculum (default: tolerances and randomisation ramped over the first 300k steps)",
+    )
     tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="agent setting, e.g. planner=false")
     tr.add_argument("--no-video", action="store_true")
     tr.add_argument("--update-threads", type=int, default=0, help="torch threads in updates (0: one per core)")
@@ -327,6 +333,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         final_eval_episodes=args.final_eval_episodes,
         checkpoint_every=args.checkpoint_every,
         randomisation=args.randomisation,
+        curriculum=args.curriculum,
         video=not args.no_video,
         update_threads=args.update_threads,
         agent_config=_agent_settings(args.set),

@@ -22,10 +22,19 @@ Episode = tuple[float, float]
 """(return, success) of one finished episode."""
 
 
-def env_fns(tasks: list[str], robot: str, obs: str, randomisation: str, num_envs: int, offset: int = 0) -> list:
+def env_fns(
+    tasks: list[str], robot: str, obs: str, randomisation: str, num_envs: int, offset: int = 0, curriculum: str = "none"
+) -> list:
     """Constructors of ``num_envs`` envs, tasks interleaved (env ``offset + i`` gets task ``(offset + i) % len``)."""
     return [
-        partial(make_env, tasks[(offset + i) % len(tasks)], robot, obs_mode=obs, randomisation=randomisation)
+        partial(
+            make_env,
+            tasks[(offset + i) % len(tasks)],
+            robot,
+            obs_mode=obs,
+            randomisation=randomisation,
+            curriculum=curriculum,
+        )
         for i in range(num_envs)
     ]
 
@@ -64,7 +73,7 @@ class VectorCollector:
     """The trainer's own vector env (``num_envs`` envs over ``workers`` processes)."""
 
     def __init__(self, cfg: Any, seed: int) -> None:
-        fns = env_fns(cfg.tasks, cfg.robot, cfg.obs, cfg.randomisation, cfg.num_envs)
+        fns = env_fns(cfg.tasks, cfg.robot, cfg.obs, cfg.randomisation, cfg.num_envs, curriculum=cfg.curriculum)
         self.venv = BatchedVectorEnv(fns, num_workers=cfg.workers)
         self.stepper = RolloutStepper(self.venv, seed)
         self.observation_space = self.venv.single_observation_space
@@ -76,6 +85,10 @@ class VectorCollector:
 
     def collect(self, agent: Any, rng: np.random.Generator) -> tuple[Rollout, list[Episode]]:
         return self.stepper.run(agent, agent.cfg.rollout, rng)
+
+    def set_progress(self, step: int) -> None:
+        """Drive every env's curriculum from the trainer's env-step count."""
+        self.venv.call("set_progress", step)
 
     def close(self) -> None:
         self.venv.close()

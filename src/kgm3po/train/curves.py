@@ -1,4 +1,4 @@
-"""Learning curves of run directories (``metrics.csv``) as one PNG: success and normalised score vs env steps."""
+"""Learning curves of run directories (``metrics.csv``) as one PNG, and the per-run figures of DESIGN §9."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ def plot_curves(runs: list[Path], out: Path, title: str = "") -> Path:
             continue
         for task in sorted({r.get("task") or cfg["task"] for r in rows}):
             mine = [r for r in rows if (r.get("task") or cfg["task"]) == task]
-            label = f"{cfg['agent']} / {task}"
+            label = f"{cfg['agent']} ({cfg.get('obs', '?')}) / {task}"
             steps = [r["step"] for r in mine]
             ax_s.plot(steps, [r["success"] for r in mine], marker="o", ms=3, label=label)
             ax_n.plot(steps, [r["normalized_score"] for r in mine], marker="o", ms=3, label=label)
@@ -40,4 +40,25 @@ def plot_curves(runs: list[Path], out: Path, title: str = "") -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)
+    return out
+
+
+def run_summary(run: Path, threshold: float = 600.0) -> dict[str, dict[str, float | int | None]]:
+    """Per task: final score (mean normalised score of the last 3 evaluations), AUC (mean normalised score
+    over every evaluation point), steps to ``threshold`` (None when never reached), last success rate."""
+    cfg = load_config(run)
+    rows = read_metrics(run)
+    out: dict[str, dict[str, float | int | None]] = {}
+    for task in sorted({r.get("task") or cfg["task"] for r in rows}):
+        mine = sorted((r for r in rows if (r.get("task") or cfg["task"]) == task), key=lambda r: r["step"])
+        scores = [float(r["normalized_score"]) for r in mine]
+        reached = [int(r["step"]) for r in mine if float(r["normalized_score"]) >= threshold]
+        out[task] = {
+            "evaluations": len(mine),
+            "last_step": int(mine[-1]["step"]),
+            "success": float(mine[-1]["success"]),
+            "final_score": sum(scores[-3:]) / len(scores[-3:]),
+            "auc": sum(scores) / len(scores),
+            f"steps_to_{threshold:.0f}": reached[0] if reached else None,
+        }
     return out

@@ -3,8 +3,9 @@
 One loop for every on-policy agent (``act`` for a batch of envs, ``update`` on a full rollout). A run
 directory holds ``config.json``, ``metrics.csv`` (``step, return, success, normalized_score, seed, task``;
 one row per evaluation and task), ``tensorboard/``, ``checkpoints/`` (everything needed to resume: agent
-state with optimiser and running scales, RNG states, step counters, curriculum progress), ``eval.json``
-(the final evaluation, >= 50 episodes per task) and ``eval.mp4`` (one evaluation episode).
+state with optimiser and running scales, RNG states, step counters; the training envs' curriculum is a
+function of the step count), ``eval.json`` (the final evaluation, >= 50 episodes per task) and ``eval.mp4``
+(one evaluation episode).
 
 Resume (``resume=True``) loads the newest checkpoint and continues from its step count; the episodes that
 were in flight when the run stopped are restarted (env physics is not checkpointed), so at most one
@@ -24,7 +25,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from kgm3po.agents import agent_obs, make_agent
+from kgm3po.agents import agent_config, agent_obs, make_agent
 from kgm3po.envs.registry import make_env
 from kgm3po.tasks import TASK_ORDER, task_class
 from kgm3po.train.checkpoint import CheckpointManager, capture_rng, restore_rng
@@ -33,7 +34,7 @@ from kgm3po.train.evaluate import evaluate_agent
 from kgm3po.train.logging import RunLogger
 from kgm3po.train.run_dir import check_resume, load_config, make_run_dir, save_config, write_json
 
-MUST_MATCH = ["task", "robot", "agent", "obs", "num_envs", "seed", "randomisation", "agent_config"]
+MUST_MATCH = ["task", "robot", "agent", "obs", "num_envs", "seed", "randomisation", "curriculum", "agent_config"]
 
 
 @dataclass
@@ -60,6 +61,10 @@ class TrainConfig:
     checkpoint_every: int = 5_000
     """Env steps between checkpoints."""
     randomisation: str = "default"
+    curriculum: str = "default"
+    """Training-env curriculum preset (``default``: lift / open tolerances tightened and randomisation ramped
+    in over the first 200k / 300k env steps, shaping weight faded over 1M; ``none``). It is a function of
+    the env-step count, so a resumed run continues it exactly. Evaluation envs always use the final task."""
     video: bool = True
     """Record one final evaluation episode to eval.mp4."""
     update_threads: int = 0
@@ -76,6 +81,7 @@ class TrainConfig:
         if self.task != "all":
             task_class(self.task)
         self.obs = agent_obs(self.agent, self.obs or None)
+        agent_config(self.agent, self.agent_config)  # unknown or ill-typed settings fail before a run dir exists
         for name in ("steps", "num_envs", "eval_every", "eval_episodes", "final_eval_episodes", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -147,6 +153,7 @@ def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) ->
         while step < cfg.steps:
             t0 = time.perf_counter()
             agent.progress = step / cfg.steps
+            collector.set_progress(step)
             ro, episodes = collector.collect(agent, rng)
             for ret, succ in episodes:
                 recent_return.append(ret)
