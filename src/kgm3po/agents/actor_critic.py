@@ -37,6 +37,11 @@ class ActorCritic(nn.Module):
         width = self.encoder.out_dim + (task_embedding or num_tasks)
         self.mu = mlp(width, hidden, action_dim)
         self.v = mlp(width, hidden, 1)
+        # a near-zero initial mean: the untrained policy holds the arm still (zero action) instead of driving it
+        # along one random direction into the table (CleanRL scales the actor's last layer by 0.01 likewise)
+        with torch.no_grad():
+            self.mu[-1].weight.mul_(0.01)
+            self.mu[-1].bias.zero_()
         self.log_std = nn.Parameter(torch.full((action_dim,), log_std_init))
 
     def normalize(self, obs: dict) -> dict:

@@ -73,6 +73,9 @@ class WorldModel(nn.Module):
         for head in (self.R, self.V):  # start every value / reward prediction at zero
             nn.init.zeros_(head[-1].weight)
             nn.init.zeros_(head[-1].bias)
+        with torch.no_grad():  # a near-zero initial policy mean: the untrained arm holds still (as in ActorCritic)
+            self.mu[-1].weight.mul_(0.01)
+            self.mu[-1].bias.zero_()
 
     def task(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         return self.task_emb(obs["task_id"].argmax(-1))

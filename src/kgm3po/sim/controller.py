@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from kgm3po.sim.geometry import axis_angle_to_quat, mat_to_quat, quat_error, quat_mul
+from kgm3po.sim.geometry import axis_angle_to_quat, mat_to_quat, quat_error, quat_mul, quat_to_mat
 from kgm3po.sim.scene import Scene
 
 
@@ -27,6 +27,11 @@ class ControllerConfig:
     """TCP displacement of a full-scale action, per axis (m)."""
     max_rot_step: float = 0.25
     """Rotation of a full-scale action (rad)."""
+    max_tilt: float = 0.26
+    """Largest angle (rad, ~15°) between the commanded approach axis (TCP z) and the one at reset: rotations
+    beyond it are taken back to the cone's edge, as the position is kept in the workspace box. No expert tilts
+    (0° on every task and robot); without a limit, exploration noise on rx / ry accumulates in the commanded
+    orientation and untrained policies end up with hands tilted 30-60° that cannot grasp. ``inf`` disables."""
     damping: float = 0.05
     """DLS damping lambda."""
     iterations: int = 1
@@ -74,6 +79,7 @@ class DiffIKController:
         self._ws_high = np.array(self.config.workspace_high)
         self.target_pos = np.zeros(3)
         self.target_quat = np.array([1.0, 0.0, 0.0, 0.0])
+        self.home_axis = np.array([0.0, 0.0, -1.0])
 
     # ------------------------------------------------------------------ state
     def tcp_pose(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
@@ -81,8 +87,9 @@ class DiffIKController:
         return data.site_xpos[self.site].copy(), mat_to_quat(data.site_xmat[self.site])
 
     def reset(self, data: mujoco.MjData) -> None:
-        """Anchor the commanded pose at the measured one."""
+        """Anchor the commanded pose at the measured one; its approach axis is the tilt cone's centre."""
         self.target_pos, self.target_quat = self.tcp_pose(data)
+        self.home_axis = quat_to_mat(self.target_quat)[:, 2].copy()
 
     # ------------------------------------------------------------------ control
     def command(self, data: mujoco.MjData, action: np.ndarray) -> np.ndarray:
@@ -97,14 +104,26 @@ class DiffIKController:
         self.target_pos = np.clip(target, self._ws_low, self._ws_high)
         rot = action[3:6] * cfg.max_rot_step
         if np.any(rot):
-            self.target_quat = quat_mul(axis_angle_to_quat(rot), self.target_quat)
-            self.target_quat /= np.linalg.norm(self.target_quat)
+            quat = quat_mul(axis_angle_to_quat(rot), self.target_quat)
+            self.target_quat = self._limit_tilt(quat / np.linalg.norm(quat))
         # Warm start from the previous joint targets: they already solve the previous commanded pose.
         q = self.solve(data.qpos, self.target_pos, self.target_quat, cfg.iterations, q_start=data.ctrl[self.arm_act])
         data.ctrl[self.arm_act] = q
         grip = (float(action[6]) + 1.0) * 0.5
         data.ctrl[self.grip_act] = self.grip_open + grip * (self.grip_closed - self.grip_open)
         return data.ctrl
+
+    def _limit_tilt(self, quat: np.ndarray) -> np.ndarray:
+        """``quat`` rotated back (about the axis normal to both approach axes) into the tilt cone."""
+        axis = quat_to_mat(quat)[:, 2]
+        tilt = float(np.arccos(np.clip(axis @ self.home_axis, -1.0, 1.0)))
+        excess = tilt - self.config.max_tilt
+        normal = np.cross(axis, self.home_axis)
+        norm = float(np.linalg.norm(normal))
+        if excess <= 0 or norm < 1e-9:
+            return quat
+        back = quat_mul(axis_angle_to_quat(normal / norm * excess), quat)
+        return back / np.linalg.norm(back)
 
     def solve(
         self, qpos: np.ndarray, pos: np.ndarray, quat: np.ndarray, iterations: int, q_start: np.ndarray | None = None

@@ -81,7 +81,10 @@ class TrainConfig:
         if self.task != "all":
             task_class(self.task)
         self.obs = agent_obs(self.agent, self.obs or None)
-        agent_config(self.agent, self.agent_config)  # unknown or ill-typed settings fail before a run dir exists
+        settings = agent_config(self.agent, self.agent_config)  # bad settings fail before a run dir exists
+        actors = getattr(settings, "actors", 0)
+        if actors and self.num_envs % actors:
+            raise ValueError(f"--num-envs {self.num_envs} must be a multiple of the {actors} IMPALA actors")
         for name in ("steps", "num_envs", "eval_every", "eval_episodes", "final_eval_episodes", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")

@@ -1,0 +1,182 @@
+"""IMPALA's collector: Ray actors step their own envs with copies of the policy while the learner updates.
+
+``RayCollector(cfg, seed)`` uses Ray if this process has already initialised it; otherwise it joins the
+cluster at ``cfg.ray_address`` or, without one, starts a new local Ray instance (``num_cpus`` = the machine's
+cores, no dashboard, a 256 MB object store; ``RAY_ADDRESS`` is not consulted). It then creates ``actors`` Ray
+actors. Actor ``i`` builds ``k = num_envs / actors`` envs in its own process (env indices ``i*k .. i*k + k-1``,
+so the tasks of ``--task all`` interleave exactly as in the trainer's vector env) and its own agent from
+``cfg.agent`` / ``cfg.agent_config``, and seeds torch, numpy and its envs with ``seed + 1000 * i``. The envs'
+curriculum follows the trainer's step count (``set_progress``), sent with each unroll. On a cluster every node
+needs kgm3po installed in the same environment.
+
+``collect`` ships the learner's weights (``agent.policy_state()``, one ``ray.put``) and launches an unroll on
+every actor on its first call; afterwards it waits for ``learner_batch`` finished unrolls, relaunches those
+actors at once with the learner's current weights, and returns the unrolls concatenated along the env axis.
+The actors thus keep stepping while the learner updates, and their unrolls come from weights one update (or
+more, with ``learner_batch < actors``) behind: the policy lag V-trace corrects for.
+
+Resume: the trainer restores the learner from its checkpoint and builds a fresh collector, whose actors start
+new episodes with the restored weights (nothing of an actor is checkpointed; the unrolls in flight are lost).
+``close`` kills the actors and, if this collector called ``ray.init``, ``ray.shutdown`` (which stops a local
+instance and only disconnects from a cluster); a Ray that was already initialised is left alone. Idempotent.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+from typing import Any
+
+import numpy as np
+import ray
+import torch
+
+from kgm3po.agents.rollout import Rollout, concat
+from kgm3po.train.collect import Episode, RolloutStepper, env_fns
+
+OBJECT_STORE_BYTES = 256 * 1024**2
+"""Object store of a local Ray instance: a batch of weights and a few unrolls at a time."""
+ACTOR_SEED_STRIDE = 1000
+
+
+class _Actor:
+    """One IMPALA actor (a Ray actor class once wrapped by ``ray.remote`` in ``RayCollector``)."""
+
+    def __init__(self, cfg: Any, index: int, num_envs: int, seed: int) -> None:
+        from kgm3po.agents import make_agent
+        from kgm3po.envs.vector import BatchedVectorEnv
+        from kgm3po.tasks import TASK_ORDER
+
+        torch.set_num_threads(1)
+        torch.manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+        fns = env_fns(
+            cfg.tasks,
+            cfg.robot,
+            cfg.obs,
+            cfg.randomisation,
+            num_envs,
+            offset=index * num_envs,
+            curriculum=cfg.curriculum,
+        )
+        self.venv = BatchedVectorEnv(fns, num_workers=0)
+        action_dim = self.venv.single_action_space.shape[0]
+        self.agent = make_agent(
+            cfg.agent, self.venv.single_observation_space, action_dim, len(TASK_ORDER), cfg.agent_config
+        )
+        self.stepper = RolloutStepper(self.venv, seed)
+
+    def unroll(self, policy_state: dict[str, Any], step: int) -> tuple[Rollout, list[Episode], float]:
+        """One unroll of ``rollout`` steps with the given weights, the envs' curriculum at the trainer's env-step
+        count ``step``: (rollout, finished episodes, seconds acting)."""
+        self.agent.load_policy_state(policy_state)
+        self.venv.call("set_progress", step)
+        before = self.stepper.act_s
+        ro, episodes = self.stepper.run(self.agent, self.agent.cfg.rollout, self.rng)
+        return ro, episodes, self.stepper.act_s - before
+
+
+def _one_line(exc: BaseException) -> str:
+    cause = getattr(exc, "cause", None)
+    err = cause if isinstance(cause, BaseException) else exc
+    lines = [s.strip() for s in str(err).splitlines() if s.strip()]
+    return f"{type(err).__name__}: {lines[0] if lines else 'no message'}"
+
+
+class RayCollector:
+    """``actors`` Ray actors with ``num_envs / actors`` envs each; see the module docstring."""
+
+    def __init__(self, cfg: Any, seed: int) -> None:
+        from kgm3po.agents import agent_config
+
+        acfg = agent_config(cfg.agent, cfg.agent_config)
+        self.actors_n: int = acfg.actors
+        self.batch: int = acfg.batch
+        if cfg.num_envs % self.actors_n:
+            raise ValueError(
+                f"--num-envs {cfg.num_envs} must be divisible by actors={self.actors_n} "
+                "(the envs are split evenly over the IMPALA actors)"
+            )
+        self.envs_per_actor = cfg.num_envs // self.actors_n
+        self._actors: list[Any] = []
+        self._pending: dict[Any, int] = {}
+        self._act_s = 0.0
+        self._step = 0
+        self._closed = False
+        self._failed = ""
+        self._started_ray = False
+        try:
+            if not ray.is_initialized():
+                if cfg.ray_address:
+                    ray.init(address=cfg.ray_address, logging_level=logging.WARNING, log_to_driver=False)
+                else:  # "local": a new instance even if another one runs on this machine
+                    ray.init(
+                        address="local",
+                        num_cpus=os.cpu_count() or 1,
+                        include_dashboard=False,
+                        object_store_memory=OBJECT_STORE_BYTES,
+                        logging_level=logging.WARNING,
+                        log_to_driver=False,
+                    )
+                self._started_ray = True  # shut down in close: stops a local instance, disconnects from a cluster
+            cpus = float(ray.cluster_resources().get("CPU", 1.0))
+            remote = ray.remote(num_cpus=min(1.0, cpus / self.actors_n), max_restarts=0)(_Actor)
+            self._actors = [
+                remote.remote(cfg, i, self.envs_per_actor, seed + ACTOR_SEED_STRIDE * i) for i in range(self.actors_n)
+            ]
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def act_s(self) -> float:
+        """Seconds the actors spent in ``agent.act``, summed over the actors' finished unrolls."""
+        return self._act_s
+
+    def set_progress(self, step: int) -> None:
+        """The trainer's env-step count, for the curriculum of the envs of the unrolls launched from now on."""
+        self._step = step
+
+    def _launch(self, agent: Any, which: list[int], step: int) -> None:
+        weights = ray.put(agent.policy_state())
+        for i in which:
+            self._pending[self._actors[i].unroll.remote(weights, step)] = i
+
+    def collect(self, agent: Any, rng: np.random.Generator) -> tuple[Rollout, list[Episode]]:
+        """``learner_batch`` unrolls side by side (ordered by actor) and their finished episodes."""
+        if self._closed:
+            raise RuntimeError("RayCollector is closed")
+        if self._failed:
+            raise RuntimeError(self._failed)
+        if not self._pending:
+            self._launch(agent, list(range(self.actors_n)), self._step)
+        ready, _ = ray.wait(list(self._pending), num_returns=self.batch)
+        results: dict[int, tuple[Rollout, list[Episode], float]] = {}
+        for ref in ready:
+            i = self._pending.pop(ref)
+            try:
+                results[i] = ray.get(ref)
+            except ray.exceptions.RayError as exc:
+                self._failed = f"IMPALA actor {i} of {self.actors_n} failed: {_one_line(exc)}"
+                raise RuntimeError(self._failed) from None
+        order = sorted(results)
+        ro = concat([results[i][0] for i in order])
+        self._launch(agent, order, self._step + ro.T * ro.N)  # they run while the trainer counts and updates
+        self._act_s += sum(results[i][2] for i in order)
+        return ro, [ep for i in order for ep in results[i][1]]
+
+    def close(self) -> None:
+        """Kill the actors and shut down the Ray this collector initialised (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        actors, self._actors = self._actors, []
+        self._pending.clear()
+        try:
+            for a in actors:
+                with contextlib.suppress(Exception):  # an actor that already died, or Ray already down
+                    ray.kill(a)
+        finally:
+            if self._started_ray and ray.is_initialized():
+                ray.shutdown()

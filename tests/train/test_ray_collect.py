@@ -1,0 +1,160 @@
+"""IMPALA's Ray actors: collection from 2 local actors, a crashed actor, the CLI end to end with resume, and
+no Ray process left behind."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import psutil
+import pytest
+import torch
+
+from kgm3po.agents import make_agent
+from kgm3po.envs.registry import make_env
+from kgm3po.tasks import TASK_ORDER
+from kgm3po.train.trainer import TrainConfig
+
+ray = pytest.importorskip("ray")
+
+RAY_MARKERS = ("raylet", "gcs_server", "ray::", "default_worker", "plasma", "site-packages/ray/")
+
+
+def _ray_procs() -> dict[int, str]:
+    """pid -> command line of every running Ray process (servers, workers, actors, monitors)."""
+    out = {}
+    for p in psutil.process_iter(["pid", "name", "cmdline"]):
+        try:
+            text = f"{p.info['name'] or ''} {' '.join(p.info['cmdline'] or [])}"
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            continue
+        if any(m in text for m in RAY_MARKERS):
+            out[p.info["pid"]] = text[:200]
+    return out
+
+
+def _assert_no_new_ray_procs(before: dict[int, str], wait_s: float = 10.0) -> None:
+    deadline = time.time() + wait_s
+    while True:
+        left = {pid: cmd for pid, cmd in _ray_procs().items() if pid not in before}
+        if not left or time.time() > deadline:
+            break
+        time.sleep(0.2)
+    assert not left, f"Ray processes left behind: {left}"
+
+
+def test_two_actors_collect_interleaved_tasks_and_shut_down():
+    from kgm3po.train.ray_collect import RayCollector
+
+    assert not ray.is_initialized()
+    before = _ray_procs()
+    torch.set_num_threads(1)
+    cfg = TrainConfig(task="all", agent="impala", obs="camera", num_envs=4, agent_config={"rollout": 8})
+    env = make_env(cfg.tasks[0], cfg.robot, obs_mode=cfg.obs)
+    agent = make_agent("impala", env.observation_space, 7, len(TASK_ORDER), cfg.agent_config)
+    env.close()
+    rng = np.random.default_rng(0)
+    col = RayCollector(cfg, seed=0)
+    try:
+        assert ray.is_initialized()
+        ro, _ = col.collect(agent, rng)
+        assert (ro.T, ro.N) == (8, 4) and ro.extras["version"].eq(0).all()
+        # actor 0 holds envs 0-1, actor 1 envs 2-3: the tasks interleave as in the trainer's vector env
+        assert ro.obs["task_id"][0].argmax(-1).tolist() == [0, 1, 2, 3]
+        assert np.isfinite(agent.update(ro)["policy_loss"])
+        ro2, _ = col.collect(agent, rng)  # launched before that update: one update behind
+        assert (ro2.T, ro2.N) == (8, 4) and agent.update(ro2)["policy_lag"] == 1.0
+        assert col.act_s > 0
+        col.batch = 1  # learner_batch 1: the first finished unroll; the other actor keeps going
+        ro3, _ = col.collect(agent, rng)
+        assert ro3.N == 2 and ro3.obs["task_id"][0].argmax(-1).tolist() in ([0, 1], [2, 3])
+        col.batch = 2
+        ray.kill(col._actors[1])
+        with pytest.raises(RuntimeError, match="IMPALA actor 1 of 2 failed") as err:
+            for _ in range(3):  # an unroll that finished before the kill still comes back; the next one fails
+                col.collect(agent, rng)
+        assert "\n" not in str(err.value)
+    finally:
+        col.close()
+    col.close()  # idempotent
+    assert not ray.is_initialized()
+    _assert_no_new_ray_procs(before)
+
+
+def test_envs_must_split_evenly_over_the_actors():
+    with pytest.raises(ValueError, match="--num-envs 3 must be a multiple of the 2 IMPALA actors"):
+        TrainConfig(agent="impala", num_envs=3, agent_config={"actors": 2})  # before any run dir or Ray
+    assert not ray.is_initialized()
+
+
+def _train(*args: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "kgm3po.cli.main", "train", "--agent", "impala", "--obs", "camera+kg", *args]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
+def test_cli_trains_resumes_and_leaves_no_ray_processes(tmp_path: Path):
+    before = _ray_procs()
+    run = tmp_path / "impala"
+    common = [
+        "--num-envs",
+        "2",
+        "--set",
+        "actors=2",
+        "--set",
+        "rollout=8",
+        "--checkpoint-every",
+        "32",
+        "--eval-every",
+        "32",
+        "--eval-episodes",
+        "1",
+        "--final-eval-episodes",
+        "1",
+        "--no-video",
+        "--update-threads",
+        "1",
+        "--out",
+        str(run),
+    ]
+    _train("--steps", "64", *common)
+    for name in ("config.json", "metrics.csv", "eval.json"):
+        assert (run / name).is_file(), name
+    assert sorted(p.name for p in (run / "checkpoints").glob("ckpt_*.pt")) == [
+        "ckpt_0000000032.pt",
+        "ckpt_0000000064.pt",
+    ]
+    assert json.loads((run / "eval.json").read_text())["step"] == 64
+    _assert_no_new_ray_procs(before)
+    _train("--steps", "96", "--resume", *common)
+    summary = json.loads((run / "eval.json").read_text())
+    assert summary["step"] == 96 and summary["resumed_from"] == [64]
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
+    assert [r["step"] for r in rows] == ["32", "64", "80", "96"]
+    _assert_no_new_ray_procs(before)
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_training_leaves_no_ray_processes(tmp_path: Path):
+    before = _ray_procs()
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "kgm3po.cli.main", "train", "--agent", "impala", "--num-envs", "2"]
+    cmd += ["--set", "rollout=8", "--steps", "1000000", "--no-video", "--update-threads", "1", "--out", str(run)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not list((run / "tensorboard").glob("*")):
+        time.sleep(0.5)
+    time.sleep(3)  # a few updates with the actors running
+    assert proc.poll() is None, proc.stderr.read()[-2000:] if proc.stderr else ""
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole foreground group, Ray's processes included
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0 and "KeyboardInterrupt" in err
+    _assert_no_new_ray_procs(before)
