@@ -13,9 +13,9 @@ from kgm3po.agents.actor_critic import gae
 from kgm3po.agents.common import gaussian_log_prob
 from kgm3po.agents.impala import IMPALAConfig, vtrace
 from kgm3po.agents.rollout import concat
-from kgm3po.envs.vector import make_vector_env
 from kgm3po.models import obs_to_torch
 from kgm3po.train.collect import RolloutStepper
+from tests.agents.helpers import gradient_reach
 
 
 def _unrolls(T: int, N: int, seed: int):
@@ -103,13 +103,6 @@ def test_vtrace_on_policy_is_the_n_step_and_lambda_return():
     torch.testing.assert_close(out.vs - values, gae(rewards, values, next_values, term, trunc, gamma, 0.8))
 
 
-@pytest.fixture(scope="module")
-def kg_venv():
-    venv = make_vector_env("pick-cube", "franka", num_envs=2, num_workers=0, obs_mode="camera+kg")
-    yield venv
-    venv.close()
-
-
 def _agent(venv, **overrides):
     return make_agent("impala", venv.single_observation_space, 7, 5, {"rollout": 6, **overrides})
 
@@ -134,25 +127,15 @@ def test_act_samples_and_records_the_behaviour_policy(kg_venv):
 def test_one_update_moves_the_gnn_and_tracks_policy_lag(kg_venv):
     torch.manual_seed(0)
     agent = _agent(kg_venv)
-    gnn = agent.model.encoder.graph
-    before = {n: p.detach().clone() for n, p in gnn.named_parameters()}
     stepper = RolloutStepper(kg_venv, seed=0)
     rng = np.random.default_rng(0)
     ro = concat([stepper.run(agent, 6, rng)[0]])
-    grads: dict[str, float] = {}
-    hooks = [
-        p.register_hook(lambda g, n=n: grads.__setitem__(n, g.abs().sum().item())) for n, p in gnn.named_parameters()
-    ]
-    m = agent.update(ro)
-    for h in hooks:
-        h.remove()
+    m: dict = {}
+    no_grad, unchanged = gradient_reach(agent.model.encoder.graph, lambda: m.update(agent.update(ro)))
     assert {"policy_loss", "value_loss", "entropy", "rho_mean", "rho_clip_frac", "grad_norm"} <= set(m)
     assert all(np.isfinite(v) for v in m.values())
     assert m["rho_mean"] == pytest.approx(1.0, abs=1e-3) and m["rho_clip_frac"] == 0.0 and m["policy_lag"] == 0.0
-    nonzero = [n for n, g in grads.items() if g > 0]
-    assert len(nonzero) == len(before), f"GNN parameters without gradient: {set(before) - set(nonzero)}"
-    changed = [n for n, p in gnn.named_parameters() if not torch.equal(p, before[n])]
-    assert len(changed) == len(before)
+    assert not no_grad and not unchanged, (no_grad, unchanged)
     # the same (now stale) unroll again: one update behind, importance weights no longer 1
     m2 = agent.update(ro)
     assert agent.updates == 2 and m2["policy_lag"] == 1.0 and m2["rho_mean"] != pytest.approx(1.0, abs=1e-6)

@@ -11,47 +11,20 @@ from kgm3po.agents.actor_critic import gae
 from kgm3po.agents.common import TwoHot
 from kgm3po.agents.m3po import M3POConfig
 from kgm3po.agents.planner import PlannerConfig, plan
-from kgm3po.agents.rollout import Rollout
-from kgm3po.envs.vector import make_vector_env
 from kgm3po.models import obs_to_torch
-
-
-def _rollout(agent, venv, T: int) -> Rollout:
-    obs, _ = venv.reset(seed=0)
-    ro = Rollout(T, obs, 7)
-    for _ in range(T):
-        a, extras = agent.act(obs_to_torch(obs))
-        nxt, r, te, tr, info = venv.step(a)
-        ro.add(obs, a, extras, r, te, tr, nxt, info.get("final_obs"), info.get("_final_obs"))
-        obs = nxt
-    return ro
-
-
-@pytest.fixture(scope="module")
-def kg_venv():
-    venv = make_vector_env("pick-cube", "franka", num_envs=2, num_workers=0, obs_mode="camera+kg")
-    yield venv
-    venv.close()
+from tests.agents.helpers import collect, gradient_reach
 
 
 def test_one_update_moves_the_gnn(kg_venv):
     torch.manual_seed(0)
     agent = make_agent("kg-m3po", kg_venv.single_observation_space, 7, 5, {"rollout": 6, "epochs": 1, "minibatches": 1})
     gnn = agent.model.obs_encoder.graph
-    before = {n: p.detach().clone() for n, p in gnn.named_parameters()}
-    ro = _rollout(agent, kg_venv, 6)
-    grads = {}
-    hooks = [
-        p.register_hook(lambda g, n=n: grads.__setitem__(n, g.abs().sum().item())) for n, p in gnn.named_parameters()
-    ]
-    metrics = agent.update(ro)
-    for h in hooks:
-        h.remove()
+    ro = collect(agent, kg_venv, 6)
+    metrics: dict = {}
+    no_grad, unchanged = gradient_reach(gnn, lambda: metrics.update(agent.update(ro)))
     assert np.isfinite(metrics["policy_loss"]) and "consistency_loss" in metrics
-    nonzero = [n for n, g in grads.items() if g > 0]
-    assert len(nonzero) == len(before), f"GNN parameters without gradient: {set(before) - set(nonzero)}"
-    changed = [n for n, p in gnn.named_parameters() if not torch.equal(p, before[n])]
-    assert len(changed) == len(before)
+    assert not no_grad, f"GNN parameters without gradient: {no_grad}"
+    assert not unchanged, f"GNN parameters not moved: {unchanged}"
 
 
 def test_switches_and_schedules(kg_venv):
@@ -60,7 +33,7 @@ def test_switches_and_schedules(kg_venv):
         "kg-m3po", space, 7, 5, {"planner": False, "bonus": False, "world_model_loss": False, "rollout": 4}
     )
     assert off.p_plan == 0.0 and off.beta == 0.0
-    m = off.update(_rollout(off, kg_venv, 4))
+    m = off.update(collect(off, kg_venv, 4))
     assert "consistency_loss" not in m and m["beta"] == 0.0
     on = make_agent("kg-m3po", space, 7, 5)
     assert on.p_plan == M3POConfig().p_plan_start and on.beta == M3POConfig().beta_start

@@ -5,50 +5,23 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
-import pytest
 import torch
 
 import kgm3po  # noqa: F401  (registers the scene-graph observation extension)
 from kgm3po.agents import make_agent
 from kgm3po.agents.rollout import Rollout
 from kgm3po.envs.registry import make_env
-from kgm3po.envs.vector import make_vector_env
 from kgm3po.models import obs_to_torch
-
-
-def _rollout(agent, venv, T: int) -> Rollout:
-    obs, _ = venv.reset(seed=0)
-    ro = Rollout(T, obs, 7)
-    for _ in range(T):
-        a, extras = agent.act(obs_to_torch(obs))
-        nxt, r, te, tr, info = venv.step(a)
-        ro.add(obs, a, extras, r, te, tr, nxt, info.get("final_obs"), info.get("_final_obs"))
-        obs = nxt
-    return ro
-
-
-@pytest.fixture(scope="module")
-def kg_venv():
-    venv = make_vector_env("pick-cube", "franka", num_envs=2, num_workers=0, obs_mode="camera+kg")
-    yield venv
-    venv.close()
+from tests.agents.helpers import collect, gradient_reach
 
 
 def test_one_update_moves_the_gnn_and_the_first_ratio_is_one(kg_venv):
     torch.manual_seed(0)
     agent = make_agent("ppo", kg_venv.single_observation_space, 7, 5, {"rollout": 6, "epochs": 1, "minibatches": 1})
-    gnn = agent.model.encoder.graph
-    before = {n: p.detach().clone() for n, p in gnn.named_parameters()}
-    ro = _rollout(agent, kg_venv, 6)
-    grads: dict[str, float] = {}
-    hooks = [
-        p.register_hook(lambda g, n=n: grads.__setitem__(n, g.abs().sum().item())) for n, p in gnn.named_parameters()
-    ]
-    metrics = agent.update(ro)
-    for h in hooks:
-        h.remove()
-    assert set(grads) == set(before) and all(g > 0 for g in grads.values())
-    assert all(not torch.equal(p, before[n]) for n, p in gnn.named_parameters())
+    ro = collect(agent, kg_venv, 6)
+    metrics: dict = {}
+    no_grad, unchanged = gradient_reach(agent.model.encoder.graph, lambda: metrics.update(agent.update(ro)))
+    assert not no_grad and not unchanged, (no_grad, unchanged)
     # one minibatch of one epoch: the ratio is evaluated before the step, so it is exactly 1
     assert abs(metrics["approx_kl"]) < 1e-6 and metrics["clip_frac"] == 0.0
     proprio = ro.obs["proprio"].reshape(-1, ro.obs["proprio"].shape[-1])

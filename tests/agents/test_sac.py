@@ -4,72 +4,21 @@ shift, tanh log-probability, checkpoint round trip and resume refill, task condi
 from __future__ import annotations
 
 import io
-from collections.abc import Callable
 
 import numpy as np
 import pytest
 import torch
-from torch import nn
 from torch.distributions import Independent, Normal, TransformedDistribution
 from torch.distributions.transforms import TanhTransform
 
 from kgm3po.agents import make_agent
-from kgm3po.agents.rollout import Rollout, flatten
-from kgm3po.agents.sac import SAC, SACConfig, pack_bits, random_shift, squashed_gaussian, unpack_bits
-from kgm3po.envs.vector import make_vector_env
+from kgm3po.agents.rollout import flatten
+from kgm3po.agents.sac import SACConfig, pack_bits, random_shift, squashed_gaussian, unpack_bits
 from kgm3po.models import obs_to_torch
+from tests.agents.helpers import collect, gradient_reach
 
 FAST = {"rollout": 4, "batch_size": 8, "learning_starts": 8, "capacity": 64}
 """Tiny overrides: 2 envs x 4 steps = 8 transitions per update, warm-up over after the first."""
-
-
-def gradient_reach(module: nn.Module, step: Callable[[], object]) -> tuple[set[str], set[str]]:
-    """Run ``step`` (e.g. one agent update) and return the names of ``module``'s parameters that received no
-    non-zero gradient and those whose value did not change. Reusable for any agent: both sets empty means the
-    loss reaches, and the optimiser moves, every parameter."""
-    before = {n: p.detach().clone() for n, p in module.named_parameters()}
-    grads = dict.fromkeys(before, 0.0)
-
-    def hook(name: str):
-        def record(g: torch.Tensor) -> None:
-            grads[name] += g.abs().sum().item()
-
-        return record
-
-    handles = [p.register_hook(hook(n)) for n, p in module.named_parameters()]
-    try:
-        step()
-    finally:
-        for h in handles:
-            h.remove()
-    no_grad = {n for n, g in grads.items() if g == 0}
-    unchanged = {n for n, p in module.named_parameters() if torch.equal(p.detach(), before[n])}
-    return no_grad, unchanged
-
-
-def _rollout(agent: SAC, venv, T: int, rng: np.random.Generator | None = None, seed: int = 0) -> Rollout:
-    obs, _ = venv.reset(seed=seed)
-    ro = Rollout(T, obs, 7)
-    for _ in range(T):
-        a, extras = agent.act(obs_to_torch(obs), rng=rng)
-        nxt, r, te, tr, info = venv.step(a)
-        ro.add(obs, a, extras, r, te, tr, nxt, info.get("final_obs"), info.get("_final_obs"))
-        obs = nxt
-    return ro
-
-
-@pytest.fixture(scope="module")
-def venv():
-    v = make_vector_env("pick-cube", "franka", num_envs=2, num_workers=0, obs_mode="camera")
-    yield v
-    v.close()
-
-
-@pytest.fixture(scope="module")
-def kg_venv():
-    v = make_vector_env("pick-cube", "franka", num_envs=2, num_workers=0, obs_mode="camera+kg")
-    yield v
-    v.close()
 
 
 @pytest.fixture(autouse=True)
@@ -92,7 +41,7 @@ def test_warmup_is_uniform_random_reproducible_and_does_not_learn(venv):
     det = agent.act(obs, deterministic=True)[0]
     assert np.array_equal(det, agent.act(obs, deterministic=True)[0]) and not np.allclose(det, a1)
     before = {n: p.clone() for n, p in agent.critic.named_parameters()}
-    m = agent.update(_rollout(agent, venv, 4, np.random.default_rng(1)))
+    m = agent.update(collect(agent, venv, 4, np.random.default_rng(1)))
     assert m["grad_steps"] == 0 and m["buffer_size"] == 8 and "critic_loss" not in m and agent.warming_up
     assert all(torch.equal(p, before[n]) for n, p in agent.critic.named_parameters())
 
@@ -101,7 +50,7 @@ def test_update_runs_utd_times_transitions_gradient_steps(venv):
     agent = make_agent("sac", venv.single_observation_space, 7, 5, {**FAST, "utd": 0.3, "learning_starts": 16})
     counts = []
     for _ in range(5):
-        m = agent.update(_rollout(agent, venv, 4, np.random.default_rng(0)))
+        m = agent.update(collect(agent, venv, 4, np.random.default_rng(0)))
         counts.append(int(m["grad_steps"]))
     # 8 transitions per update, learning from the 2nd update on (16 stored): cumulative round(0.3 * 8 * k)
     assert counts == [0, 2, 5, 7, 10]
@@ -114,7 +63,7 @@ def test_one_update_on_camera_kg_reaches_and_moves_every_gnn_parameter(kg_venv):
     agent = make_agent("sac", kg_venv.single_observation_space, 7, 5, {**FAST, "utd": 0.125})
     gnn = agent.critic.encoder.graph
     assert gnn is not None and agent.critic_target.encoder.graph is not None
-    ro = _rollout(agent, kg_venv, 4, np.random.default_rng(0))
+    ro = collect(agent, kg_venv, 4, np.random.default_rng(0))
     no_grad, unchanged = gradient_reach(gnn, lambda: agent.update(ro))
     assert agent.grad_steps == 1
     assert not no_grad, f"GNN parameters without gradient: {sorted(no_grad)}"
@@ -128,7 +77,7 @@ def test_camera_only_agent_has_no_gnn(venv):
 
 def test_actor_loss_does_not_reach_the_encoder(kg_venv):
     agent = make_agent("sac", kg_venv.single_observation_space, 7, 5, {**FAST, "actor_every": 1, "utd": 0.0})
-    agent.update(_rollout(agent, kg_venv, 4, np.random.default_rng(0)))
+    agent.update(collect(agent, kg_venv, 4, np.random.default_rng(0)))
     encoder_ids = {id(p) for p in agent.critic.encoder.parameters()}
     assert not encoder_ids & {id(p) for g in agent.actor_optim.param_groups for p in g["params"]}
     calls = dict.fromkeys((n for n, _ in agent.critic.encoder.named_parameters()), 0)
@@ -185,7 +134,7 @@ def test_tanh_log_prob_matches_transformed_distribution():
 
 def test_td_target_bootstraps_truncation_not_termination(venv):
     agent = make_agent("sac", venv.single_observation_space, 7, 5, FAST)
-    ro = _rollout(agent, venv, 4, np.random.default_rng(0))
+    ro = collect(agent, venv, 4, np.random.default_rng(0))
     ro.truncated[-1] = 1.0
     ro.terminated[-2] = 1.0
     agent.store(ro)
@@ -202,7 +151,7 @@ def test_state_dict_round_trip_and_resume_refill(venv):
     cfg = {**FAST, "utd": 0.3}
     a = make_agent("sac", venv.single_observation_space, 7, 5, cfg)
     for _ in range(2):
-        a.update(_rollout(a, venv, 4, np.random.default_rng(0)))
+        a.update(collect(a, venv, 4, np.random.default_rng(0)))
     assert a.grad_steps == 5 and a.utd_debt != 0 and a.alpha != SACConfig().init_temperature
     buf = io.BytesIO()
     torch.save(a.state_dict(), buf)  # as the trainer's checkpoints do
@@ -225,9 +174,9 @@ def test_state_dict_round_trip_and_resume_refill(venv):
     assert len(b.buffer) == 0 and not b.warming_up
     uniform = np.random.default_rng(0).uniform(-1, 1, (2, 7))
     assert not np.array_equal(b.act(obs, rng=np.random.default_rng(0))[0], uniform)
-    m = b.update(_rollout(b, venv, 2, seed=1))  # 4 transitions < learning_starts 8
+    m = b.update(collect(b, venv, 2, seed=1))  # 4 transitions < learning_starts 8
     assert m["grad_steps"] == 5 and m["buffer_size"] == 4
-    m = b.update(_rollout(b, venv, 2, seed=2))
+    m = b.update(collect(b, venv, 2, seed=2))
     assert m["buffer_size"] == 8 and m["grad_steps"] == 6  # refilled: round(-0.2 carried + 0.3 * 4) = 1 step
 
 
@@ -246,7 +195,7 @@ def test_task_one_hot_changes_the_q_inputs(venv):
 
 def test_replay_stores_graph_compactly(kg_venv, venv):
     agent = make_agent("sac", kg_venv.single_observation_space, 7, 5, FAST)
-    ro = _rollout(agent, kg_venv, 4, np.random.default_rng(0))
+    ro = collect(agent, kg_venv, 4, np.random.default_rng(0))
     agent.store(ro)
     storage = agent.buffer.storage._storage
     assert storage["obs", "graph", "nodes"].dtype == torch.float16
@@ -263,7 +212,7 @@ def test_replay_stores_graph_compactly(kg_venv, venv):
     assert bg["nodes"].dtype == torch.float32 and torch.allclose(bg["nodes"], g["nodes"], atol=2e-3, rtol=1e-3)
     assert torch.allclose(back["goal"], obs["goal"], atol=1e-3)
     cam = make_agent("sac", venv.single_observation_space, 7, 5, FAST)
-    cam.store(_rollout(cam, venv, 4, np.random.default_rng(0)))
+    cam.store(collect(cam, venv, 4, np.random.default_rng(0)))
     assert "graph" not in cam.buffer.storage._storage["obs"] and cam.bytes_per_transition() < 27_000
 
 
