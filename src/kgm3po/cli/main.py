@@ -313,7 +313,11 @@ def _agent_settings(pairs: list[str]) -> dict:
 
 
 def _cmd_train(args: argparse.Namespace) -> None:
+    import logging
+
     from kgm3po.train.trainer import TrainConfig, train
+
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would break the progress bar
 
     if args.workers is not None and not 0 <= args.workers <= args.num_envs:
         raise UsageError(f"--workers must be in 0..{args.num_envs}, got {args.workers}")
