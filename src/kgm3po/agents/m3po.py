@@ -74,7 +74,11 @@ class M3POConfig:
     plan: PlannerConfig = field(default_factory=PlannerConfig)
     bonus: bool = True
     """Ablation switch: the |Q_MB - Q_MF| exploration bonus."""
-    beta_start: float = 0.1
+    beta_start: float = 0.01
+    """Weight of the normalised bonus (in [0, bonus_max]) at the start. 0.1 let the bonus (largest where the
+    model is most wrong: far from the data) outweigh the shaping reward (~0.1-0.4 per step): run 4 in
+    BENCHMARKS.md learned to climb away from the cubes (eval score 11 at 50k, 0 at 100k env steps, against
+    98 with 0.01 and 110 with the bonus off at 51k)."""
     beta_end: float = 0.0
     beta_fraction: float = 0.5
     bonus_max: float = 2.0

@@ -415,6 +415,13 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:  # bad values found deeper down (env kwargs, sizes)
         print(f"kgm3po: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except RuntimeError as exc:
+        from kgm3po.train.collect import CollectorError
+
+        if not isinstance(exc, CollectorError):
+            raise
+        print(f"kgm3po: error: {exc} (the run keeps its last checkpoint; --resume continues)", file=sys.stderr)
+        return 1
     return 0
 
 

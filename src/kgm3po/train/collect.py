@@ -18,6 +18,11 @@ from kgm3po.envs.registry import make_env
 from kgm3po.envs.vector import BatchedVectorEnv
 from kgm3po.models import obs_to_torch
 
+
+class CollectorError(RuntimeError):
+    """Collection failed (e.g. an IMPALA actor died); the message is one line naming what failed."""
+
+
 Episode = tuple[float, float]
 """(return, success) of one finished episode."""
 

@@ -33,7 +33,7 @@ import ray
 import torch
 
 from kgm3po.agents.rollout import Rollout, concat
-from kgm3po.train.collect import Episode, RolloutStepper, env_fns
+from kgm3po.train.collect import CollectorError, Episode, RolloutStepper, env_fns
 
 OBJECT_STORE_BYTES = 256 * 1024**2
 """Object store of a local Ray instance: a batch of weights and a few unrolls at a time."""
@@ -146,9 +146,9 @@ class RayCollector:
     def collect(self, agent: Any, rng: np.random.Generator) -> tuple[Rollout, list[Episode]]:
         """``learner_batch`` unrolls side by side (ordered by actor) and their finished episodes."""
         if self._closed:
-            raise RuntimeError("RayCollector is closed")
+            raise CollectorError("RayCollector is closed")
         if self._failed:
-            raise RuntimeError(self._failed)
+            raise CollectorError(self._failed)
         if not self._pending:
             self._launch(agent, list(range(self.actors_n)), self._step)
         ready, _ = ray.wait(list(self._pending), num_returns=self.batch)
@@ -159,7 +159,7 @@ class RayCollector:
                 results[i] = ray.get(ref)
             except ray.exceptions.RayError as exc:
                 self._failed = f"IMPALA actor {i} of {self.actors_n} failed: {_one_line(exc)}"
-                raise RuntimeError(self._failed) from None
+                raise CollectorError(self._failed) from None
         order = sorted(results)
         ro = concat([results[i][0] for i in order])
         self._launch(agent, order, self._step + ro.T * ro.N)  # they run while the trainer counts and updates
