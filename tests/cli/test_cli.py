@@ -123,3 +123,16 @@ def test_bad_input_is_one_line_and_exit_code_2(args, needle):
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], proc.stderr
+
+
+def test_a_failed_collector_is_one_line_and_exit_code_1(monkeypatch, capsys):
+    from kgm3po.cli.main import main
+    from kgm3po.train.collect import CollectorError
+
+    def fail(*args, **kwargs):
+        raise CollectorError("IMPALA actor 1 of 2 failed: ActorDiedError: the actor died")
+
+    monkeypatch.setattr("kgm3po.train.trainer.train", fail)
+    assert main(["train", "--agent", "impala", "--num-envs", "2"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "IMPALA actor 1 of 2 failed" in err[0] and "--resume" in err[0]
