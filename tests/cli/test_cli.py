@@ -116,6 +116,8 @@ def test_bench_env_with_the_graph_reports_its_share():
         (["train", "--agent", "ppo", "--obs", "lidar"], "valid obs modes: camera, camera+kg, state"),
         (["train", "--agent", "m3po", "--obs", "camera+kg"], "use --agent kg-m3po for obs camera+kg"),
         (["train", "--agent", "ppo", "--set", "horizon=3"], "unknown ppo setting(s) horizon"),
+        (["train", "--reward-weight", "colision=-0.1"], "unknown reward term(s) colision for pick-cube"),
+        (["train", "--reward-weight", "collision=big"], "--reward-weight needs TERM=NUMBER"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_code_2(args, needle):

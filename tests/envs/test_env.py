@@ -119,3 +119,13 @@ def test_bad_constructor_arguments():
         make_env("pick-cube", "franka", obs_mode="depth")
     with pytest.raises(ValueError, match="valid render modes: fast, full"):
         make_env("pick-cube", "franka", render_quality="ultra")
+
+
+def test_reward_weights_override_the_task_weights():
+    env = make_env("pick-cube", "franka", obs_mode="state", reward_weights={"time": -1.0, "collision": 0.0})
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(np.zeros(7))
+    assert info["reward_terms"]["time"] == -1.0 and info["reward_terms"]["collision"] == 0.0
+    assert reward == pytest.approx(sum(info["reward_terms"].values()))
+    with pytest.raises(ValueError, match="unknown reward term 'colision'"):
+        make_env("pick-cube", "franka", obs_mode="state", reward_weights={"colision": 0.0})

@@ -170,6 +170,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="training-env curriculum (default: tolerances and randomisation ramped over the first 300k steps)",
     )
     tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="agent setting, e.g. planner=false")
+    tr.add_argument(
+        "--reward-weight",
+        action="append",
+        default=[],
+        metavar="TERM=W",
+        help="training envs' reward-term weight, e.g. collision=-0.05 (evaluation keeps the task's weights)",
+    )
     tr.add_argument("--no-video", action="store_true")
     tr.add_argument("--update-threads", type=int, default=0, help="torch threads in updates (0: one per core)")
     tr.add_argument("--ray-address", default=None, help="impala: the Ray cluster to join (default: a local one)")
@@ -312,6 +319,19 @@ def _agent_settings(pairs: list[str]) -> dict:
     return out
 
 
+def _reward_weights(pairs: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        try:
+            out[key] = float(raw) if sep else float("nan")
+        except ValueError:
+            out[key] = float("nan")
+        if out[key] != out[key]:
+            raise UsageError(f"--reward-weight needs TERM=NUMBER, got {pair!r}")
+    return out
+
+
 def _cmd_train(args: argparse.Namespace) -> None:
     import logging
 
@@ -341,6 +361,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         video=not args.no_video,
         update_threads=args.update_threads,
         agent_config=_agent_settings(args.set),
+        reward_weights=_reward_weights(args.reward_weight),
         ray_address=args.ray_address,
     )
     run = train(cfg, out=args.out, resume=args.resume)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -45,7 +46,8 @@ class ManipulationEnv(gym.Env):
 
     ``randomisation``: a preset (``default``: every domain-randomisation term on; ``none``) or a list of
     ``EventTerm``; ``curriculum``: a preset (``none``, ``default``) or a list of ``CurriculumTerm``, driven
-    by ``set_progress(step)``; ``split``: ``train`` or ``novel`` (held-out colours, sizes, layouts).
+    by ``set_progress(step)``; ``split``: ``train`` or ``novel`` (held-out colours, sizes, layouts);
+    ``reward_weights``: overrides of the task's reward-term weights by term name (e.g. ``{"collision": -0.05}``).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -64,6 +66,7 @@ class ManipulationEnv(gym.Env):
         curriculum: str | list[CurriculumTerm] = "none",
         split: str | None = None,
         kg: Any = None,
+        reward_weights: Mapping[str, float] | None = None,
     ) -> None:
         check_choice("robot", robot, list(ROBOTS))
         check_choice("obs mode", obs_mode, OBS_MODES)
@@ -86,6 +89,8 @@ class ManipulationEnv(gym.Env):
         self.sim = MujocoBackend(scene, controller)
         self.task.bind(self.sim)
         self.rewards = RewardManager(self.task.reward_terms())
+        for name, weight in (reward_weights or {}).items():
+            self.rewards.set_weight(name, weight)
         terms = self.task.event_terms(randomisation) if isinstance(randomisation, str) else list(randomisation)
         self.events = EventManager(
             terms,

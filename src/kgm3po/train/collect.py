@@ -28,7 +28,14 @@ Episode = tuple[float, float]
 
 
 def env_fns(
-    tasks: list[str], robot: str, obs: str, randomisation: str, num_envs: int, offset: int = 0, curriculum: str = "none"
+    tasks: list[str],
+    robot: str,
+    obs: str,
+    randomisation: str,
+    num_envs: int,
+    offset: int = 0,
+    curriculum: str = "none",
+    reward_weights: dict[str, float] | None = None,
 ) -> list:
     """Constructors of ``num_envs`` envs, tasks interleaved (env ``offset + i`` gets task ``(offset + i) % len``)."""
     return [
@@ -39,6 +46,7 @@ def env_fns(
             obs_mode=obs,
             randomisation=randomisation,
             curriculum=curriculum,
+            reward_weights=reward_weights,
         )
         for i in range(num_envs)
     ]
@@ -78,7 +86,15 @@ class VectorCollector:
     """The trainer's own vector env (``num_envs`` envs over ``workers`` processes)."""
 
     def __init__(self, cfg: Any, seed: int) -> None:
-        fns = env_fns(cfg.tasks, cfg.robot, cfg.obs, cfg.randomisation, cfg.num_envs, curriculum=cfg.curriculum)
+        fns = env_fns(
+            cfg.tasks,
+            cfg.robot,
+            cfg.obs,
+            cfg.randomisation,
+            cfg.num_envs,
+            curriculum=cfg.curriculum,
+            reward_weights=cfg.reward_weights,
+        )
         self.venv = BatchedVectorEnv(fns, num_workers=cfg.workers)
         self.stepper = RolloutStepper(self.venv, seed)
         self.observation_space = self.venv.single_observation_space

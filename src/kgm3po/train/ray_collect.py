@@ -59,6 +59,7 @@ class _Actor:
             num_envs,
             offset=index * num_envs,
             curriculum=cfg.curriculum,
+            reward_weights=cfg.reward_weights,
         )
         self.venv = BatchedVectorEnv(fns, num_workers=0)
         action_dim = self.venv.single_action_space.shape[0]

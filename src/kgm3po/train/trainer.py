@@ -34,7 +34,18 @@ from kgm3po.train.evaluate import evaluate_agent
 from kgm3po.train.logging import RunLogger
 from kgm3po.train.run_dir import check_resume, load_config, make_run_dir, save_config, write_json
 
-MUST_MATCH = ["task", "robot", "agent", "obs", "num_envs", "seed", "randomisation", "curriculum", "agent_config"]
+MUST_MATCH = [
+    "task",
+    "robot",
+    "agent",
+    "obs",
+    "num_envs",
+    "seed",
+    "randomisation",
+    "curriculum",
+    "reward_weights",
+    "agent_config",
+]
 
 
 @dataclass
@@ -61,6 +72,9 @@ class TrainConfig:
     checkpoint_every: int = 5_000
     """Env steps between checkpoints."""
     randomisation: str = "default"
+    reward_weights: dict[str, float] = field(default_factory=dict)
+    """Training envs' reward-term weight overrides by term name (evaluation keeps the task's weights, so
+    normalised scores stay comparable)."""
     curriculum: str = "default"
     """Training-env curriculum preset (``default``: lift / open tolerances tightened and randomisation ramped
     in over the first 200k / 300k env steps, shaping weight faded over 1M; ``none``). It is a function of
@@ -81,6 +95,11 @@ class TrainConfig:
         if self.task != "all":
             task_class(self.task)
         self.obs = agent_obs(self.agent, self.obs or None)
+        for task in self.tasks:
+            terms = [t.name for t in task_class(task)().reward_terms()]
+            unknown = sorted(set(self.reward_weights) - set(terms))
+            if unknown:
+                raise ValueError(f"unknown reward term(s) {', '.join(unknown)} for {task}; terms: {', '.join(terms)}")
         settings = agent_config(self.agent, self.agent_config)  # bad settings fail before a run dir exists
         actors = getattr(settings, "actors", 0)
         if actors and self.num_envs % actors:
@@ -107,7 +126,9 @@ def train(cfg: TrainConfig, out: Path | None = None, resume: bool = False, progr
     if resume:
         if out is None or not (out / "config.json").is_file():
             raise ValueError(f"--resume needs the run directory of an earlier run, got {out}")
-        check_resume(out, asdict(cfg), MUST_MATCH)
+        # a setting added after the run was made (absent from its config.json) must still have its default
+        saved, given, default = load_config(out), asdict(cfg), asdict(TrainConfig())
+        check_resume(out, given, [k for k in MUST_MATCH if k in saved or given[k] != default[k]])
         run_dir = out
         save_config(run_dir, asdict(cfg))  # the must-match keys agree; the budget may have been extended
     else:
