@@ -27,26 +27,19 @@ Episode = tuple[float, float]
 """(return, success) of one finished episode."""
 
 
-def env_fns(
-    tasks: list[str],
-    robot: str,
-    obs: str,
-    randomisation: str,
-    num_envs: int,
-    offset: int = 0,
-    curriculum: str = "none",
-    reward_weights: dict[str, float] | None = None,
-) -> list:
-    """Constructors of ``num_envs`` envs, tasks interleaved (env ``offset + i`` gets task ``(offset + i) % len``)."""
+def env_fns(cfg: Any, num_envs: int, offset: int = 0) -> list:
+    """Constructors of ``num_envs`` training envs of a ``TrainConfig`` (tasks interleaved: env ``offset + i``
+    gets task ``(offset + i) % len(tasks)``; obs regime, randomisation, curriculum and reward weights)."""
+    tasks = cfg.tasks
     return [
         partial(
             make_env,
             tasks[(offset + i) % len(tasks)],
-            robot,
-            obs_mode=obs,
-            randomisation=randomisation,
-            curriculum=curriculum,
-            reward_weights=reward_weights,
+            cfg.robot,
+            obs_mode=cfg.obs,
+            randomisation=cfg.randomisation,
+            curriculum=cfg.curriculum,
+            reward_weights=cfg.reward_weights,
         )
         for i in range(num_envs)
     ]
@@ -86,16 +79,7 @@ class VectorCollector:
     """The trainer's own vector env (``num_envs`` envs over ``workers`` processes)."""
 
     def __init__(self, cfg: Any, seed: int) -> None:
-        fns = env_fns(
-            cfg.tasks,
-            cfg.robot,
-            cfg.obs,
-            cfg.randomisation,
-            cfg.num_envs,
-            curriculum=cfg.curriculum,
-            reward_weights=cfg.reward_weights,
-        )
-        self.venv = BatchedVectorEnv(fns, num_workers=cfg.workers)
+        self.venv = BatchedVectorEnv(env_fns(cfg, cfg.num_envs), num_workers=cfg.workers)
         self.stepper = RolloutStepper(self.venv, seed)
         self.observation_space = self.venv.single_observation_space
         self.action_dim = self.venv.single_action_space.shape[0]

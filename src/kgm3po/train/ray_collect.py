@@ -51,16 +51,7 @@ class _Actor:
         torch.set_num_threads(1)
         torch.manual_seed(seed)
         self.rng = np.random.default_rng(seed)
-        fns = env_fns(
-            cfg.tasks,
-            cfg.robot,
-            cfg.obs,
-            cfg.randomisation,
-            num_envs,
-            offset=index * num_envs,
-            curriculum=cfg.curriculum,
-            reward_weights=cfg.reward_weights,
-        )
+        fns = env_fns(cfg, num_envs, offset=index * num_envs)
         self.venv = BatchedVectorEnv(fns, num_workers=0)
         action_dim = self.venv.single_action_space.shape[0]
         self.agent = make_agent(
