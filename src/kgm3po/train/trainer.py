@@ -1,6 +1,7 @@
 """The trainer: vector-env collection, updates, periodic evaluation, logging, checkpoints and resume.
 
-One loop for every on-policy agent (``act`` for a batch of envs, ``update`` on a full rollout). A run
+One loop for every agent (``act`` for a batch of envs, ``update`` on each collected rollout; SAC keeps its own
+replay, IMPALA's rollouts come from Ray actors through ``collect.py`` / ``ray_collect.py``). A run
 directory holds ``config.json``, ``metrics.csv`` (``step, return, success, normalized_score, seed, task``;
 one row per evaluation and task), ``tensorboard/``, ``checkpoints/`` (everything needed to resume: agent
 state with optimiser and running scales, RNG states, step counters; the training envs' curriculum is a
@@ -87,7 +88,8 @@ class TrainConfig:
     agent_config: dict[str, Any] = field(default_factory=dict)
     """Overrides of the agent's config fields (e.g. {"planner": False})."""
     obs: str = ""
-    """``camera`` or ``camera+kg`` for the baselines (empty: ``camera``); implied by ``m3po`` / ``kg-m3po``."""
+    """``camera``, ``camera+kg`` or ``state`` for the baselines (empty: ``camera``); implied by ``m3po`` /
+    ``kg-m3po``."""
     ray_address: str | None = None
     """IMPALA: the Ray cluster to join (None: start a local Ray instance)."""
 
