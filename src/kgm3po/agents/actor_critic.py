@@ -12,7 +12,7 @@ import gymnasium as gym
 import torch
 from torch import nn
 
-from kgm3po.agents.common import RunningNorm, mlp
+from kgm3po.agents.common import RunningNorm, gaussian_log_prob, mlp
 from kgm3po.models import EncoderConfig, ObservationEncoder
 
 
@@ -58,6 +58,19 @@ class ActorCritic(nn.Module):
         x = self.features(obs)
         mean = torch.tanh(self.mu(x))
         return mean, self.log_std.clamp(-5.0, 1.0).expand_as(mean), self.v(x).squeeze(-1)
+
+
+def sample(model: ActorCritic, obs: dict, deterministic: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(unclipped action, its log-probability, value) of a batch: the mean when ``deterministic``."""
+    mean, log_std, value = model(obs)
+    raw = mean if deterministic else mean + log_std.exp() * torch.randn_like(mean)
+    return raw, gaussian_log_prob(raw, mean, log_std), value
+
+
+def explained_variance(target: torch.Tensor, prediction: torch.Tensor) -> float:
+    """1 - Var(target - prediction) / Var(target) (0 when the target is constant)."""
+    var = target.var()
+    return float(1 - (target - prediction).var() / var) if var > 0 else 0.0
 
 
 def gae(

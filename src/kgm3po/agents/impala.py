@@ -37,7 +37,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from kgm3po.agents.actor_critic import ActorCritic
+from kgm3po.agents.actor_critic import ActorCritic, explained_variance, sample
 from kgm3po.agents.common import gaussian_entropy, gaussian_log_prob
 from kgm3po.agents.rollout import Rollout, flatten, next_step
 
@@ -188,11 +188,10 @@ class IMPALA:
     def act(
         self, obs: dict[str, torch.Tensor], deterministic: bool = False, rng: np.random.Generator | None = None
     ) -> tuple[np.ndarray, dict[str, torch.Tensor]]:
-        mean, log_std, _ = self.model(obs)
-        raw = mean if deterministic else mean + log_std.exp() * torch.randn_like(mean)
+        raw, logp, _ = sample(self.model, obs, deterministic)
         extras = {
             "raw_action": raw,
-            "logprob": gaussian_log_prob(raw, mean, log_std),
+            "logprob": logp,
             "version": torch.full((raw.shape[0],), self.updates, dtype=torch.long),
         }
         return raw.clamp(-1, 1).numpy().astype(np.float64), extras
@@ -234,8 +233,6 @@ class IMPALA:
         if self.model.norm is not None:  # after the step (as PPO): an on-policy batch has ratios of exactly 1
             self.model.norm.update(obs["proprio"])
         B = T * N
-        vs = vt.vs.reshape(-1)
-        var_y = vs.var()
         out = {
             "policy_loss": pg.item() / B,
             "value_loss": v_loss.item() / B,
@@ -243,7 +240,7 @@ class IMPALA:
             "rho_mean": vt.rhos.mean().item(),
             "rho_clip_frac": (vt.rhos > c.rho_bar + 1e-4).float().mean().item(),  # not float noise of ratio 1
             "grad_norm": float(grad_norm),
-            "explained_variance": float(1 - (vs - v.detach()).var() / var_y) if var_y > 0 else 0.0,
+            "explained_variance": explained_variance(vt.vs.reshape(-1), v.detach()),
             "lr": lr,
         }
         if "version" in ro.extras:

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from kgm3po.agents.actor_critic import ActorCritic, gae
+from kgm3po.agents.actor_critic import ActorCritic, explained_variance, gae, sample
 from kgm3po.agents.common import gaussian_entropy, gaussian_log_prob
 from kgm3po.agents.rollout import Rollout, flatten, index, next_step
 
@@ -70,9 +70,8 @@ class PPO:
     def act(
         self, obs: dict[str, torch.Tensor], deterministic: bool = False, rng: np.random.Generator | None = None
     ) -> tuple[np.ndarray, dict[str, torch.Tensor]]:
-        mean, log_std, value = self.model(obs)
-        raw = mean if deterministic else mean + log_std.exp() * torch.randn_like(mean)
-        extras = {"raw_action": raw, "logprob": gaussian_log_prob(raw, mean, log_std), "value": value}
+        raw, logp, value = sample(self.model, obs, deterministic)
+        extras = {"raw_action": raw, "logprob": logp, "value": value}
         return raw.clamp(-1, 1).numpy().astype(np.float64), extras
 
     def update(self, ro: Rollout) -> dict[str, float]:
@@ -129,8 +128,7 @@ class PPO:
         if self.model.norm is not None:  # after the epochs, so the first ratio of each rollout is exactly 1
             self.model.norm.update(obs["proprio"])
         out = {k: float(np.mean(v)) for k, v in stats.items()}
-        var_y = returns.var()
-        out["explained_variance"] = float(1 - (returns - values).var() / var_y) if var_y > 0 else 0.0
+        out["explained_variance"] = explained_variance(returns, values)
         out["lr"] = self.optim.param_groups[0]["lr"]
         return out
 
