@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
+from kgm3po.knowledge.amodal import AmodalConfig
 from kgm3po.knowledge.perception import PerceptionConfig
 from kgm3po.knowledge.relations import RelationConfig
 
@@ -29,6 +30,7 @@ class KGConfig:
     """``steps since seen`` is divided by this and clipped to 1 in the node features."""
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     relations: RelationConfig = field(default_factory=RelationConfig)
+    amodal: AmodalConfig = field(default_factory=AmodalConfig)
 
     def __post_init__(self) -> None:
         if self.n_max < 2:

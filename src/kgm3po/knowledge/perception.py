@@ -47,10 +47,21 @@ class PerceptionConfig:
     """A stored point is free space when the observed depth exceeds its depth by this (m) + 2 % of depth."""
     agree_tolerance: float = 0.015
     """A stored point is seen again when the observed depth is within this (m) of its depth."""
+    track_gate: float = 0.005
+    """The moved test runs when the fresh points' median distance to the stored cloud exceeds this (m); a
+    drawer pulled 1.5 cm shows only ~7 mm, as its front's points land near its stored bottom."""
     min_points: int = 3
     """Fresh points needed for the moved test, and seen-through points needed to trim a cloud."""
     icp_iterations: int = 3
     """Translation-only ICP iterations of the moved test."""
+    hold_margin: float = 0.015
+    """A movable object is held while the tool point lies inside its box grown by this (m) ..."""
+    hold_blocked: float = 0.15
+    """... and the fingers are blocked: the measured opening (0 closed, 1 open) exceeds the commanded one by
+    this ..."""
+    hold_settled: float = 0.05
+    """... and settled: the opening changed by less than this since the previous step. A held object follows
+    the tool point's translation before the visual tracker refines it."""
     associate_iou: float = 0.1
     """Id-less detections: minimum 3-D IoU with an existing object's box."""
     associate_similarity: float = 0.8
@@ -171,10 +182,10 @@ class PointFusion:
         return rays
 
     def _fresh(
-        self, view: View, ids: set[int] | None, large: bool = True
+        self, view: View, ids: set[int] | None, large: bool | set[int] = True
     ) -> tuple[dict[int, int], np.ndarray, np.ndarray, np.ndarray]:
         """Pixel counts of every instance, and the downsampled fresh points (owner ids, points, voxel keys) of
-        ``ids`` (None: every instance but the ignored ones), edge pixels dropped."""
+        ``ids`` (None: every instance but the ignored ones), edge pixels dropped; ``large``: see ``observe``."""
         cfg = self.cfg
         seg = view.segmentation.ravel()
         counts = np.bincount(seg.astype(np.intp) + 1)
@@ -182,8 +193,9 @@ class PointFusion:
         wanted = {i for i, c in pixels.items() if c >= cfg.min_pixels and i not in self.ignore}
         if ids is not None:
             wanted &= ids
-        if not large:
-            wanted = {i for i in wanted if pixels[i] <= cfg.max_pixels}
+        if large is not True:
+            keep = large or set()
+            wanted = {i for i in wanted if pixels[i] <= cfg.max_pixels or i in keep}
         if not wanted:
             return pixels, np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64)
         want = np.zeros(len(counts), bool)
@@ -210,9 +222,10 @@ class PointFusion:
         )
 
     # ---------------------------------------------------------------- full fusion (reset, refresh)
-    def observe(self, view: View, ids: set[int] | None = None, large: bool = True) -> Fused:
-        """Add the points of ``ids`` (None: all) seen in this view to their clouds (new voxels only);
-        ``large=False`` skips objects covering more than ``max_pixels`` (the table: built from the scans)."""
+    def observe(self, view: View, ids: set[int] | None = None, large: bool | set[int] = True) -> Fused:
+        """Add the points of ``ids`` (None: all) seen in this view to their clouds (new voxels only).
+        ``large=False`` skips objects covering more than ``max_pixels`` (the table: built from the scans); a set
+        skips them too except its members (movable objects close to the camera, e.g. a drawer's front)."""
         pixels, owner, pts, keys = self._fresh(view, ids, large)
         if not len(owner):
             return Fused(pixels)
@@ -222,6 +235,13 @@ class PointFusion:
         return Fused(pixels)
 
     # ---------------------------------------------------------------- per-step tracking
+    def shift(self, i: int, offset: np.ndarray) -> None:
+        """Translate object ``i``'s cloud (a motion known from elsewhere, e.g. carried by the gripper)."""
+        cloud = self.clouds.get(i)
+        if cloud is not None and len(cloud):
+            cloud.translate(offset, self.cfg.voxel)
+            cloud.shifted = True
+
     def _pack(self, ids: list[int]) -> tuple[np.ndarray, np.ndarray]:
         """Points and owner ids of the tracked clouds, cached until one of them changes."""
         key = tuple((i, self.clouds[i].version) for i in ids if i in self.clouds)
@@ -250,7 +270,7 @@ class PointFusion:
         for j, i in enumerate(tracked):
             cloud = self.clouds[i]
             offset = None
-            if n_fresh[j] >= cfg.min_points and d0[j] > cfg.voxel:  # not lying on the stored cloud: moved?
+            if n_fresh[j] >= cfg.min_points and d0[j] > cfg.track_gate:  # not lying on the stored cloud: moved?
                 mine = owner == i
                 offset = self._offset(i, fresh[mine], float(d0[j]), gone[i])
             if offset is not None:

@@ -18,6 +18,7 @@ from typing import Any, ClassVar
 import mujoco
 import numpy as np
 
+from kgm3po.knowledge.amodal import complete
 from kgm3po.knowledge.boxes import Box, fit_box
 from kgm3po.knowledge.perception import PointFusion, View
 from kgm3po.sim.rendering import Frame, camera_pose, intrinsics
@@ -47,11 +48,13 @@ class GraphSource(ABC):
         self.robot_id = scene.instance_id("robot")
         self.beliefs: dict[str, Belief] = {}
         self.movable: set[int] = set()
+        self.affordances: dict[str, frozenset[str]] = {}
         self._intrinsics: dict[tuple, np.ndarray] = {}
 
     def bind_objects(self, objects: dict[str, Any]) -> None:
         """The task's objects for this episode (labels, affordances)."""
         self.movable = {self.ids[n] for n, info in objects.items() if "movable" in info.affordances}
+        self.affordances = {n: info.affordances for n, info in objects.items()}
 
     @abstractmethod
     def reset(self, wrist: Frame) -> dict[str, Belief]:
@@ -87,43 +90,103 @@ class GraphSource(ABC):
 
 
 class PerceptionSource(GraphSource):
-    """Beliefs from fused RGB-D point clouds."""
+    """Beliefs from fused RGB-D point clouds, completed by the amodal priors of ``amodal.py``."""
 
     name = "perception"
 
     def __init__(self, env: Any, cfg: Any) -> None:
         super().__init__(env, cfg)
         self.fusion = PointFusion(cfg.perception, ignore=(self.robot_id,))
+        self.fitted: dict[str, Box] = {}
+        """The box fitted to each cloud (moved with it), before completion."""
+        self.tool = np.zeros(3)
+        """Tool-point position at the previous step (proprioception: the arm's kinematics) ..."""
+        self.opening = 1.0
+        """... and the gripper opening."""
 
     def reset(self, wrist: Frame) -> dict[str, Belief]:
         self.fusion.clear()
         for cam in SCAN_CAMERAS:
             self.fusion.observe(self.view(cam))
         seen = self.fusion.observe(self.wrist_view(wrist))
-        self.beliefs = {
-            self.instances[i]: Belief(cloud.box(), last_seen=0) for i, cloud in sorted(self.fusion.clouds.items())
-        }
+        self.fitted = {self.instances[i]: cloud.box() for i, cloud in sorted(self.fusion.clouds.items())}
+        self.beliefs = {name: Belief(box, last_seen=0) for name, box in self.fitted.items()}
+        self._complete()
         self._visibility(seen.pixels, 0)
+        self.tool, self.opening = self._tool(), self.env.sim.gripper_opening()
         return self.beliefs
+
+    def _tool(self) -> np.ndarray:
+        sim = self.env.sim
+        return sim.data.site_xpos[sim.controller.site].copy()
+
+    def _held(self, tool: np.ndarray) -> str | None:
+        """The movable object the gripper holds, if any: the fingers are blocked (measured opening above the
+        commanded one) and settled (opening steady since the last step), and the tool point lies inside the
+        object's grown box (the nearest such object)."""
+        cfg = self.cfg.perception
+        sim = self.env.sim
+        ctl = sim.controller
+        opening, previous = sim.gripper_opening(), self.opening
+        self.opening = opening
+        closure = float(np.mean((sim.data.ctrl[ctl.grip_act] - ctl.grip_open) / (ctl.grip_closed - ctl.grip_open)))
+        if opening - (1.0 - closure) < cfg.hold_blocked or abs(opening - previous) > cfg.hold_settled:
+            return None
+        best, best_d = None, np.inf
+        for i in self.movable:
+            name = self.instances[i]
+            if name not in self.beliefs:
+                continue
+            box = self.beliefs[name].box
+            local = box.rotation.T @ (tool - box.centre)
+            d = float(np.linalg.norm(local))
+            if (np.abs(local) <= 0.5 * box.extent + cfg.hold_margin).all() and d < best_d:
+                best, best_d = name, d
+        return best
+
+    def _follow(self, name: str, offset: np.ndarray) -> None:
+        """Move an object's belief (fitted and completed box) by ``offset``."""
+        self.fitted[name] = _shifted(self.fitted[name], offset)
+        self.beliefs[name].box = _shifted(self.beliefs[name].box, offset)
+
+    def _complete(self) -> None:
+        """Belief boxes = fitted boxes, extended where an amodal prior applies."""
+        completed = complete(self.fitted, self.affordances, self.cfg.amodal)
+        for name, box in self.fitted.items():
+            self.beliefs[name].box = completed.get(name, box)
 
     def step(self, wrist: Frame, step: int, refresh: bool) -> dict[str, Belief]:
         view = self.wrist_view(wrist)
+        tool = self._tool()
+        carried = tool - self.tool
+        self.tool = tool
+        if np.linalg.norm(carried) > 1e-4:  # held objects move with the hand; the tracker then refines them
+            held = self._held(tool - carried)
+            if held is not None:
+                self.fusion.shift(self.ids[held], carried)
+                self._follow(held, carried)
+                self.beliefs[held].moved = True
         fused = self.fusion.track(view, self.movable)
         for i, offset in fused.offsets.items():  # follow moved objects at once; refit at the refresh
-            belief = self.beliefs[self.instances[i]]
-            belief.box = Box(belief.box.centre + offset, belief.box.extent, belief.box.yaw)
+            self._follow(self.instances[i], offset)
         for i in fused.moved:
             self.beliefs[self.instances[i]].moved = True
-        if refresh:  # static objects fused too; surfaces filling the view (the table) were built from the scans
-            self.fusion.observe(view, large=False)
+        if refresh:  # static objects fused too; static surfaces filling the view (the table) came from the scans
+            self.fusion.observe(view, large=self.movable)
             for i, cloud in self.fusion.clouds.items():
                 name = self.instances[i]
                 if name not in self.beliefs:
-                    self.beliefs[name] = Belief(cloud.box())
+                    self.fitted[name] = cloud.box()
+                    self.beliefs[name] = Belief(self.fitted[name])
                 elif len(cloud) and cloud.needs_fit():
-                    self.beliefs[name].box = cloud.box()
+                    self.fitted[name] = cloud.box()
+            self._complete()
         self._visibility(fused.pixels, step)
         return self.beliefs
+
+
+def _shifted(box: Box, offset: np.ndarray) -> Box:
+    return Box(box.centre + offset, box.extent, box.yaw)
 
 
 def _geom_corners(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray) -> np.ndarray:
