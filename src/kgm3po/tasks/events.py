@@ -43,6 +43,17 @@ class EventContext:
     nominal: dict[str, np.ndarray] = field(default_factory=dict)
     cache: dict[str, np.ndarray] = field(default_factory=dict)
     """Per-episode scratch space of terms (cleared at every reset)."""
+    banks: dict[tuple, np.ndarray] = field(default_factory=dict)
+    """Unit-normal noise banks of the observation terms, kept across episodes (redrawn after a seeded reset,
+    so a seed still fixes an episode): drawing one costs ~3 ms, an eighth of a 24-step episode's render time."""
+
+    def noise_bank(self, name: str, shape: tuple[int, ...], size: int) -> np.ndarray:
+        """``size`` frames of standard normals of ``shape`` (float32) for the observation term ``name``."""
+        key = (name, shape, size)
+        bank = self.banks.get(key)
+        if bank is None:
+            bank = self.banks[key] = self.rng.standard_normal((size, *shape), dtype=np.float32)
+        return bank
 
     def restore(self, key: str, array: np.ndarray) -> np.ndarray:
         """Reset ``array`` (a model field) to its saved nominal value, saving it the first time."""
@@ -175,26 +186,18 @@ def camera_intrinsics(ctx: EventContext, p: Mapping[str, Any]) -> None:
 def rgb_noise(ctx: EventContext, p: Mapping[str, Any], image: np.ndarray) -> np.ndarray:
     """Additive Gaussian pixel noise (std in uint8 levels).
 
-    Drawing 12k normals per frame costs as much as a third of the render, so each episode draws a bank of
-    ``bank`` noise frames at its first observation and every frame adds one picked at random.
+    Drawing 12k normals per frame costs as much as a third of the render, so every frame adds one of ``bank``
+    unit-normal frames (drawn once, ``EventContext.noise_bank``) picked at random, scaled by the std.
     """
-    key = f"rgb_noise{image.shape}"
-    bank = ctx.cache.get(key)
-    if bank is None:
-        std = p["std"] * ctx.scale
-        bank = np.rint(ctx.rng.standard_normal((p.get("bank", 16), *image.shape), dtype=np.float32) * std)
-        bank = ctx.cache[key] = bank.astype(np.int16)
-    noisy = image.astype(np.int16) + bank[ctx.rng.integers(len(bank))]
-    return np.clip(noisy, 0, 255).astype(np.uint8)
+    bank = ctx.noise_bank("rgb_noise", image.shape, p.get("bank", 16))
+    noise = np.rint(bank[ctx.rng.integers(len(bank))] * np.float32(p["std"] * ctx.scale))
+    return np.clip(image + noise, 0, 255).astype(np.uint8)
 
 
 def depth_noise(ctx: EventContext, p: Mapping[str, Any], depth: np.ndarray) -> np.ndarray:
-    """Gaussian depth noise: ``std`` metres plus ``relative`` x depth (unit normals from a per-episode bank,
-    like ``rgb_noise``)."""
-    key = f"depth_noise{depth.shape}"
-    bank = ctx.cache.get(key)
-    if bank is None:
-        bank = ctx.cache[key] = ctx.rng.standard_normal((p.get("bank", 16), *depth.shape), dtype=np.float32)
+    """Gaussian depth noise: ``std`` metres plus ``relative`` x depth (unit normals from a bank, like
+    ``rgb_noise``)."""
+    bank = ctx.noise_bank("depth_noise", depth.shape, p.get("bank", 16))
     std = (np.float32(p["std"]) + np.float32(p["relative"]) * depth) * np.float32(ctx.scale)
     return depth + bank[ctx.rng.integers(len(bank))] * std
 
@@ -246,6 +249,8 @@ class EventManager:
         """Re-seed from the env's generator; startup terms on the first or a seeded reset; then reset terms."""
         self.ctx.rng = np.random.default_rng(rng.integers(2**63))
         self.ctx.cache.clear()
+        if seeded:
+            self.ctx.banks.clear()
         self.ctx.sim.data.xfrc_applied[:] = 0.0
         if seeded or not self._started:
             self._run("startup")
