@@ -10,6 +10,7 @@ towards its home posture.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -116,11 +117,14 @@ class DiffIKController:
     def _limit_tilt(self, quat: np.ndarray) -> np.ndarray:
         """``quat`` rotated back (about the axis normal to both approach axes) into the tilt cone."""
         axis = quat_to_mat(quat)[:, 2]
-        tilt = float(np.arccos(np.clip(axis @ self.home_axis, -1.0, 1.0)))
+        tilt = math.acos(min(1.0, max(-1.0, float(axis @ self.home_axis))))
         excess = tilt - self.config.max_tilt
-        normal = np.cross(axis, self.home_axis)
-        norm = float(np.linalg.norm(normal))
-        if excess <= 0 or norm < 1e-9:
+        if excess <= 0:
+            return quat
+        (ax, ay, az), (hx, hy, hz) = axis, self.home_axis  # per-step hot path: np.cross costs ~0.1 ms
+        normal = np.array([ay * hz - az * hy, az * hx - ax * hz, ax * hy - ay * hx])
+        norm = math.sqrt(float(normal @ normal))
+        if norm < 1e-9:
             return quat
         back = quat_mul(axis_angle_to_quat(normal / norm * excess), quat)
         return back / np.linalg.norm(back)
