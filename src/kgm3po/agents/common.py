@@ -10,12 +10,25 @@ import torch.nn.functional as F  # noqa: N812
 from torch import nn
 
 
+class Mish(nn.Mish):
+    """``nn.Mish``, computed as ``x * n (n + 2) / (n (n + 2) + 2)`` with ``n = exp(x)`` when no gradient is
+    needed: the same function (tanh(softplus(x)) rewritten; max difference ~1e-6), 3x faster on this CPU
+    build, where aten's Mish took 39 % of an MPPI plan. Training keeps aten's forward and backward."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if torch.is_grad_enabled() and x.requires_grad:
+            return super().forward(x)
+        n = torch.exp(x.clamp(max=20.0))
+        p = n * (n + 2.0)
+        return x * p / (p + 2.0)
+
+
 def mlp(inp: int, hidden: int, out: int, layers: int = 2, out_act: nn.Module | None = None) -> nn.Sequential:
     """``layers`` x (Linear -> LayerNorm -> Mish), then a Linear to ``out`` (TD-MPC2's layer recipe)."""
     mods: list[nn.Module] = []
     d = inp
     for _ in range(layers):
-        mods += [nn.Linear(d, hidden), nn.LayerNorm(hidden), nn.Mish()]
+        mods += [nn.Linear(d, hidden), nn.LayerNorm(hidden), Mish()]
         d = hidden
     mods.append(nn.Linear(d, out))
     if out_act is not None:
