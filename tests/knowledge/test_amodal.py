@@ -61,7 +61,10 @@ def test_pulled_drawer_keeps_its_depth_and_moves_with_its_front():
 
 def test_handle_in_front_of_the_drawer_reaches_back_to_it():
     bar = Box(np.array([0.65 - 0.12 - 0.055, 0.0, 0.08]), np.array([0.016, 0.016, 0.08]))
-    out = complete({"cabinet": cabinet(), "drawer": panel(-0.12), "handle": bar}, FLAGS, CFG)
+    mounts: dict = {}
+    out = complete({"cabinet": cabinet(), "drawer": panel(-0.12), "handle": bar}, FLAGS, CFG, mounts)
+    assert set(mounts) == {"handle"} and mounts["handle"][0] == "drawer"
+    np.testing.assert_allclose(mounts["handle"][1], [-1.0, 0.0, 0.0], atol=1e-12)  # the drawer slides out along -x
     handle = out["handle"]
     assert handle.centre[0] - handle.extent[0] / 2 == pytest.approx(0.65 - 0.12 - 0.055 - 0.008)
     assert handle.centre[0] + handle.extent[0] / 2 == pytest.approx(0.65 - 0.12)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from kgm3po.envs import make_env
-from kgm3po.knowledge.perception import ObjectCloud, PerceptionConfig, PointFusion, downsample, voxel_keys
+from kgm3po.knowledge.perception import ObjectCloud, PerceptionConfig, PointFusion, View, downsample, voxel_keys
 from kgm3po.knowledge.sources import GroundTruthSource, PerceptionSource
 
 
@@ -107,8 +107,36 @@ def test_id_less_detections_associate_by_overlap_and_label():
 
 def test_a_view_without_objects_changes_nothing():
     fusion = PointFusion(PerceptionConfig())
-    from kgm3po.knowledge.perception import View
-
     empty = View(np.full((8, 8), 5.0, np.float32), np.full((8, 8), -1, np.int32), np.eye(3), np.eye(4))
     assert fusion.observe(empty).pixels == {} and fusion.clouds == {}
     assert fusion.track(empty, {2}).moved == set()
+
+
+def _bar_view(width: int = 2) -> View:
+    """A 32x32 view of a wall (id 0) at 1 m with a vertical bar (id 1) ``width`` pixels wide at 0.9 m."""
+    depth = np.full((32, 32), 1.0, np.float32)
+    seg = np.zeros((32, 32), np.int32)
+    depth[4:28, 15 : 15 + width] = 0.9
+    seg[4:28, 15 : 15 + width] = 1
+    K = np.array([[32.0, 0, 16], [0, 32.0, 16], [0, 0, 1]])
+    return View(depth, seg, K, np.eye(4))
+
+
+def test_a_slender_object_keeps_its_near_side_edge_pixels():
+    # every pixel of a 2-pixel bar is a depth-edge pixel: the two-sided filter alone leaves it empty
+    strict = PointFusion(PerceptionConfig(slender_pixels=0))
+    strict.observe(_bar_view())
+    assert 1 not in strict.clouds
+    loose = PointFusion(PerceptionConfig())
+    loose.observe(_bar_view())
+    assert len(loose.clouds[1]) > 5
+    assert np.allclose(loose.clouds[1].points[:, 2], 0.9)  # the bar's own depth, never the wall's
+    # the wall's pixels beside the bar are on the far side of the edge and stay dropped
+    wall = np.round(loose.clouds[0].points[:, :2] * 32 + 16).astype(int)  # (column, row) of each wall point
+    beside = wall[(wall[:, 1] >= 4) & (wall[:, 1] < 28), 0]  # rows the bar spans
+    assert 14 not in beside and {10, 12} <= set(beside.tolist())
+    # an object wide enough to have edge-free pixels keeps only those
+    wide = PointFusion(PerceptionConfig())
+    wide.observe(_bar_view(width=6))
+    xs = np.unique(np.round(wide.clouds[1].points[:, 0] * 32 / 0.9 + 16).astype(int))
+    assert xs.min() > 15 and xs.max() < 20

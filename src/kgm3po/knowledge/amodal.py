@@ -12,7 +12,8 @@ sight while the furniture is closed:
   thin standoffs are lost to the depth-edge filter. Prior: a graspable part lying within ``mount_reach`` in
   front of an openable part's outer face, inside its width and height, reaches back to that face.
 
-Boxes only ever grow, the completed ones take the container's yaw, and nothing else is touched. The rules
+Boxes only ever grow, the completed ones take the container's yaw, and nothing else is touched. The mount
+found by the second prior also tells the perception source that pulling the handle slides the drawer. The rules
 read the task's affordance flags (``openable``, ``container``, ``graspable``, ``movable``), the same labels the
 graph nodes carry, so they hold for any furniture a user adds with those flags.
 """
@@ -112,10 +113,16 @@ def _grown(box: Box, margin: float) -> Box:
     return Box(box.centre, box.extent + np.array([2 * margin, 2 * margin, 0.0]), box.yaw)
 
 
-def complete(boxes: Mapping[str, Box], affordances: Mapping[str, Any], cfg: AmodalConfig) -> dict[str, Box]:
+def complete(
+    boxes: Mapping[str, Box],
+    affordances: Mapping[str, Any],
+    cfg: AmodalConfig,
+    mounts: dict[str, tuple[str, np.ndarray]] | None = None,
+) -> dict[str, Box]:
     """Completed boxes of the objects a prior applies to (instance name -> new box); the rest are left out.
 
-    ``affordances``: instance name -> set of affordance flags.
+    ``affordances``: instance name -> set of affordance flags. ``mounts``, when given, receives each mounted
+    part's base and the base's slide axis: ``part -> (openable part, (3,) horizontal unit vector)``.
     """
     if not cfg.enabled:
         return {}
@@ -137,4 +144,6 @@ def complete(boxes: Mapping[str, Box], affordances: Mapping[str, Any], cfg: Amod
                 mounted = _mounted(boxes[other], out[name], frame, cfg)
                 if mounted is not None:
                     out[other] = mounted
+                    if mounts is not None:
+                        mounts[other] = (name, np.array([frame.axis[0], frame.axis[1], 0.0]))
     return out

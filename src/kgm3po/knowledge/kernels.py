@@ -18,19 +18,26 @@ ID_SHIFT = 3 * BITS
 
 
 @njit(cache=True)
-def _edge_free(d: np.ndarray, i: int, w: int, h: int, rel: float, max_depth: float) -> bool:
+def _breaks(dn: float, di: float, thr: float, near_ok: bool) -> bool:
+    """Whether a neighbour of depth ``dn`` makes a depth edge at a pixel of depth ``di`` (``near_ok``: only a
+    nearer neighbour does)."""
+    return dn < di - thr if near_ok else abs(dn - di) > thr
+
+
+@njit(cache=True)
+def _edge_free(d: np.ndarray, i: int, w: int, h: int, rel: float, max_depth: float, near_ok: bool = False) -> bool:
     di = d[i]
     if not di < max_depth:
         return False
     thr = rel * di
     u = i % w
-    if u < w - 1 and abs(d[i + 1] - di) > thr:
+    if u < w - 1 and _breaks(d[i + 1], di, thr, near_ok):
         return False
-    if u > 0 and abs(d[i - 1] - di) > thr:
+    if u > 0 and _breaks(d[i - 1], di, thr, near_ok):
         return False
-    if i + w < w * h and abs(d[i + w] - di) > thr:
+    if i + w < w * h and _breaks(d[i + w], di, thr, near_ok):
         return False
-    return not (i >= w and abs(d[i - w] - di) > thr)
+    return not (i >= w and _breaks(d[i - w], di, thr, near_ok))
 
 
 @njit(cache=True)
@@ -47,14 +54,26 @@ def gather_fresh(
     rel: float,
     max_depth: float,
     voxel: float,
+    loose: np.ndarray | None = None,
+    slender: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Owner ids, world points and voxel keys, one per (owner, voxel), of the edge-free pixels whose id
     ``want``s them (``want`` / ``thin`` are indexed by id + 1; ``thin`` ids keep only even rows and columns),
-    sorted by owner, then voxel key."""
+    sorted by owner, then voxel key. ``loose`` ids (indexed like ``want``) with fewer than ``slender`` edge-free
+    pixels in this view also keep their pixels on the near side of a depth edge."""
     n = seg.shape[0]
     owner = np.empty(n, np.int64)
     pts = np.empty((n, 3))
     keys = np.empty(n, np.int64)
+    near = np.zeros(want.shape[0], np.bool_)
+    if loose is not None:
+        count = np.zeros(want.shape[0], np.int64)
+        for i in range(n):
+            s = seg[i] + 1
+            if s > 0 and s < want.shape[0] and loose[s] and _edge_free(depth, i, w, h, rel, max_depth):
+                count[s] += 1
+        for s in range(want.shape[0]):
+            near[s] = loose[s] and count[s] < slender
     k = 0
     for i in range(n):
         s = seg[i] + 1
@@ -62,7 +81,7 @@ def gather_fresh(
             continue
         if thin[s] and ((i % w) % 2 or (i // w) % 2):
             continue
-        if not _edge_free(depth, i, w, h, rel, max_depth):
+        if not _edge_free(depth, i, w, h, rel, max_depth, near[s]):
             continue
         d = depth[i]
         cx, cy, cz = rays[i, 0] * d, rays[i, 1] * d, d

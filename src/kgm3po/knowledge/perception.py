@@ -35,6 +35,13 @@ class PerceptionConfig:
     """Voxel edge for downsampling and fusion (m)."""
     edge_relative: float = 0.03
     """A pixel is a depth edge when a 4-neighbour's depth differs by more than this fraction of its depth."""
+    slender_points: int = 30
+    """An object whose cloud holds fewer points than this and that has fewer than ``slender_pixels`` edge-free
+    pixels in a view keeps its pixels on the near side of depth edges too: a bar one or two pixels wide (a
+    handle) has no others. Everything else loses them, as their depth can mix with the background's in the
+    renderer's resolved buffer (keeping them for every object inflated cube boxes by ~1 cm) ..."""
+    slender_pixels: int = 1
+    """... (see ``slender_points``)."""
     max_depth: float = 3.0
     """Pixels farther than this (m) are ignored (background)."""
     min_pixels: int = 4
@@ -202,6 +209,8 @@ class PointFusion:
         want[[i + 1 for i in wanted]] = True
         thin = np.zeros(len(counts), bool)
         thin[[i + 1 for i in wanted if pixels[i] > cfg.max_pixels]] = True
+        loose = np.zeros(len(counts), bool)
+        loose[[i + 1 for i in wanted if len(self.clouds.get(i, ())) < cfg.slender_points]] = True
         h, w = view.depth.shape
         return (
             pixels,
@@ -218,6 +227,8 @@ class PointFusion:
                 cfg.edge_relative,
                 cfg.max_depth,
                 cfg.voxel,
+                loose,
+                cfg.slender_pixels,
             ),
         )
 

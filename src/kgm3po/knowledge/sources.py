@@ -103,6 +103,8 @@ class PerceptionSource(GraphSource):
         """Tool-point position at the previous step (proprioception: the arm's kinematics) ..."""
         self.opening = 1.0
         """... and the gripper opening."""
+        self.mounts: dict[str, tuple[str, np.ndarray]] = {}
+        """Mounted part -> (the openable part it is mounted on, that part's slide axis), from ``amodal``."""
 
     def reset(self, wrist: Frame) -> dict[str, Belief]:
         self.fusion.clear()
@@ -151,7 +153,8 @@ class PerceptionSource(GraphSource):
 
     def _complete(self) -> None:
         """Belief boxes = fitted boxes, extended where an amodal prior applies."""
-        completed = complete(self.fitted, self.affordances, self.cfg.amodal)
+        self.mounts.clear()
+        completed = complete(self.fitted, self.affordances, self.cfg.amodal, self.mounts)
         for name, box in self.fitted.items():
             self.beliefs[name].box = completed.get(name, box)
 
@@ -163,9 +166,14 @@ class PerceptionSource(GraphSource):
         if np.linalg.norm(carried) > 1e-4:  # held objects move with the hand; the tracker then refines them
             held = self._held(tool - carried)
             if held is not None:
-                self.fusion.shift(self.ids[held], carried)
-                self._follow(held, carried)
-                self.beliefs[held].moved = True
+                moves = [(held, carried)]
+                if held in self.mounts:  # a handle pulled: its drawer slides along its axis by as much
+                    base, axis = self.mounts[held]
+                    moves.append((base, axis * float(carried @ axis)))
+                for name, offset in moves:
+                    self.fusion.shift(self.ids[name], offset)
+                    self._follow(name, offset)
+                    self.beliefs[name].moved = True
         fused = self.fusion.track(view, self.movable)
         for i, offset in fused.offsets.items():  # follow moved objects at once; refit at the refresh
             self._follow(self.instances[i], offset)
