@@ -54,9 +54,10 @@ class PerceptionConfig:
     """A stored point is free space when the observed depth exceeds its depth by this (m) + 2 % of depth."""
     agree_tolerance: float = 0.015
     """A stored point is seen again when the observed depth is within this (m) of its depth."""
-    track_gate: float = 0.005
-    """The moved test runs when the fresh points' median distance to the stored cloud exceeds this (m); a
-    drawer pulled 1.5 cm shows only ~7 mm, as its front's points land near its stored bottom."""
+    track_gate: float = 0.01
+    """The moved test runs when the fresh points' median distance to the stored cloud exceeds this (m). At
+    5 mm a pulled drawer was tracked every step instead of every other, but the ICP then ran on nearly every
+    step for resting cubes too (+0.5 ms per step); a held handle now drags its drawer instead."""
     min_points: int = 3
     """Fresh points needed for the moved test, and seen-through points needed to trim a cloud."""
     icp_iterations: int = 3
