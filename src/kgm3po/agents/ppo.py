@@ -3,7 +3,7 @@
 Defaults from the paper and CleanRL's ``ppo_continuous_action`` / rsl_rl: clipped surrogate (ε 0.2), GAE
 (γ 0.99, λ 0.95), advantage normalisation per minibatch, value loss ×0.5 with optional value clipping, Adam
 3e-4 annealed linearly to 0, gradient-norm clip 0.5, state-independent log-std, running normalisation of the
-proprio vector. Sized for a 2-core CPU: 64 steps × the envs per update, 4 epochs × 4 minibatches (CleanRL:
+proprio vector. Sized for a 2-core CPU: 64 steps × the envs per update, 2 epochs × 4 minibatches (CleanRL:
 2048 steps, 10 epochs × 32 minibatches — too many image-encoder backward passes here). The sampled action is
 stored unclipped for the log-probability; the env gets it clipped to [-1, 1].
 """
@@ -33,7 +33,10 @@ class PPOConfig:
     gae_lambda: float = 0.95
     clip: float = 0.2
     """Ratio clip ε."""
-    epochs: int = 4
+    epochs: int = 2
+    """Passes over each rollout: 2 (CleanRL 10, rsl_rl 5), because with images the encoder's backward pass
+    dominates a 2-core CPU; with 4 minibatches that is 2 sample passes per env step, as in M3PO, so the two
+    agents get the same gradient budget. ``--set epochs=4`` for the cheap ``state`` regime."""
     minibatches: int = 4
     lr: float = 3e-4
     anneal_lr: bool = True
