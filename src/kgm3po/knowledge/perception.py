@@ -190,7 +190,7 @@ class PointFusion:
         return rays
 
     def _fresh(
-        self, view: View, ids: set[int] | None, large: bool | set[int] = True
+        self, view: View, ids: set[int] | None, large: set[int] | None = None
     ) -> tuple[dict[int, int], np.ndarray, np.ndarray, np.ndarray]:
         """Pixel counts of every instance, and the downsampled fresh points (owner ids, points, voxel keys) of
         ``ids`` (None: every instance but the ignored ones), edge pixels dropped; ``large``: see ``observe``."""
@@ -201,17 +201,19 @@ class PointFusion:
         wanted = {i for i, c in pixels.items() if c >= cfg.min_pixels and i not in self.ignore}
         if ids is not None:
             wanted &= ids
-        if large is not True:
-            keep = large or set()
-            wanted = {i for i in wanted if pixels[i] <= cfg.max_pixels or i in keep}
+        if large is not None:
+            wanted = {i for i in wanted if pixels[i] <= cfg.max_pixels or i in large}
         if not wanted:
             return pixels, np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64)
         want = np.zeros(len(counts), bool)
         want[[i + 1 for i in wanted]] = True
         thin = np.zeros(len(counts), bool)
         thin[[i + 1 for i in wanted if pixels[i] > cfg.max_pixels]] = True
-        loose = np.zeros(len(counts), bool)
-        loose[[i + 1 for i in wanted if len(self.clouds.get(i, ())) < cfg.slender_points]] = True
+        small = [i + 1 for i in wanted if len(self.clouds.get(i, ())) < cfg.slender_points]
+        loose = None  # usually every cloud is established: the kernel then skips its counting pass
+        if small:
+            loose = np.zeros(len(counts), bool)
+            loose[small] = True
         h, w = view.depth.shape
         return (
             pixels,
@@ -234,10 +236,10 @@ class PointFusion:
         )
 
     # ---------------------------------------------------------------- full fusion (reset, refresh)
-    def observe(self, view: View, ids: set[int] | None = None, large: bool | set[int] = True) -> Fused:
+    def observe(self, view: View, ids: set[int] | None = None, large: set[int] | None = None) -> Fused:
         """Add the points of ``ids`` (None: all) seen in this view to their clouds (new voxels only).
-        ``large=False`` skips objects covering more than ``max_pixels`` (the table: built from the scans); a set
-        skips them too except its members (movable objects close to the camera, e.g. a drawer's front)."""
+        ``large``, when given, skips objects covering more than ``max_pixels`` (the table: built from the scans)
+        except its members (movable objects close to the camera, e.g. a drawer's front)."""
         pixels, owner, pts, keys = self._fresh(view, ids, large)
         if not len(owner):
             return Fused(pixels)
