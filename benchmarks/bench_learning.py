@@ -9,7 +9,7 @@
     python benchmarks/bench_learning.py plot RUN...     # curves of run directories -> benchmarks/results/*.png
 
 Each run writes ``runs/bench-<agent>-<obs>-<task>``; an interrupted run continues with the same command
-(``--resume`` is added when the run directory already has a checkpoint), so a budget can span sessions.
+(``--resume`` is added when the run directory exists), so a budget can span sessions.
 Extra arguments after ``--`` go to every ``kgm3po train`` call (e.g. ``-- --update-threads 1``).
 """
 
@@ -54,7 +54,7 @@ def run(agent: str, obs: str, task: str, steps: int, extra: list[str]) -> Path:
     if agent not in ("m3po", "kg-m3po"):
         cmd += ["--obs", obs]
     cmd += ["--steps", str(steps), "--out", str(out), *COMMON, *extra]
-    if (out / "checkpoints").is_dir() and any((out / "checkpoints").glob("ckpt_*.pt")):
+    if (out / "config.json").is_file():  # continue it; a run killed before its first checkpoint restarts at 0
         cmd.append("--resume")
     subprocess.run(cmd, check=True)
     return out
