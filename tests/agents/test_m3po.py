@@ -45,6 +45,22 @@ def test_switches_and_schedules(kg_venv):
         make_agent("kg-m3po", space, 7, 5, {"planer": False})
 
 
+@pytest.mark.parametrize("dual_clip", [0.0, 3.0])
+def test_dual_clip_bounds_the_surrogate_of_tail_actions(venv, dual_clip):
+    # stored log-probabilities 15 nats below the policy's: the ratios of planner-like tail actions are ~3e6
+    torch.manual_seed(0)
+    settings = {"size": "tiny", "rollout": 4, "epochs": 1, "minibatches": 1, "planner": False, "dual_clip": dual_clip}
+    agent = make_agent("m3po", venv.single_observation_space, 7, 5, settings)
+    ro = collect(agent, venv, 4)
+    ro.extras["logprob"] = ro.extras["logprob"] - 15.0
+    m = agent.update(ro)
+    assert np.isfinite(m["policy_loss"]) and np.isfinite(m["grad_norm"])
+    if dual_clip:  # |normalised advantage| <= sqrt(8) for 8 samples, so the loss is at most 3 * sqrt(8)
+        assert m["policy_loss"] <= dual_clip * np.sqrt(8) + 1e-4
+    else:
+        assert m["policy_loss"] > 1e5
+
+
 def test_planner_actions_are_bounded_and_prefer_reward(kg_venv):
     agent = make_agent("kg-m3po", kg_venv.single_observation_space, 7, 5, {"size": "tiny"})
     obs, _ = kg_venv.reset(seed=1)

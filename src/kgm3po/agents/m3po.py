@@ -11,7 +11,9 @@ SimNorm latent, two-hot symlog reward / value heads) on the fused state; collect
 log-probability is that of the executed action under the current policy, planner actions included; the bonus
 ``b = |Q_MB - Q_MF|`` with ``Q_MF = r + gamma (1 - d) V(h(s'))`` and ``Q_MB = R(z, a) + gamma (1 - d) V(d(z, a))``,
 divided by a running scale, clipped to [0, b_max] and added with weight beta (annealed to 0) to the reward of
-the policy's advantages only; losses = PPO clipped surrogate on GAE advantages + value (two-hot CE against
+the policy's advantages only; losses = PPO clipped surrogate on GAE advantages (dual-clipped: with planner
+actions in the rollout the ratio of a negative-advantage sample is bounded by ``dual_clip``, so "the clipped
+ratio bounds the update" of DESIGN §7 holds for off-policy actions too) + value (two-hot CE against
 GAE returns) - entropy + world-model losses (multi-step latent consistency with rho-discount, reward CE), all
 back-propagated into the shared encoder — and so, for KG-M3PO (``obs="camera+kg"``), into the scene-graph GNN.
 Minibatches are whole env sequences, so the multi-step losses see consecutive steps.
@@ -47,6 +49,11 @@ class M3POConfig:
     gae_lambda: float = 0.95
     clip: float = 0.2
     """PPO ratio clip."""
+    dual_clip: float = 3.0
+    """Lower bound ``dual_clip * A`` of the surrogate where the advantage is negative (dual-clip PPO, Ye et al.
+    2020; 0 switches it off). Planner actions lie in the policy's tails, where a small policy change makes
+    the ratio huge; the standard clip leaves ``ratio * A`` unbounded for ``A < 0``, and without this bound
+    the surrogate reached 1e5-1e6 and the gradient norm 1e7-1e8 while the planner acted (BENCHMARKS.md)."""
     epochs: int = 2
     """Passes over each rollout (2 rather than PPO's usual 4-10: the image encoder's backward pass dominates
     a 2-core CPU budget)."""
@@ -208,10 +215,14 @@ class M3PO:
         mean, log_std = self.model.policy(z, e)
         actions = ro.actions[:, idx].reshape(T * n, -1)
         logp = gaussian_log_prob(actions, mean, log_std)
-        ratio = (logp - ro.extras["logprob"][:, idx].reshape(-1)).exp()
+        # clamped before exp so a planner action's ratio stays finite (beyond the dual clip it has no gradient)
+        ratio = (logp - ro.extras["logprob"][:, idx].reshape(-1)).clamp(max=20.0).exp()
         a = adv.reshape(-1)
         a = (a - a.mean()) / (a.std() + 1e-8)
-        pg = -torch.min(ratio * a, ratio.clamp(1 - c.clip, 1 + c.clip) * a).mean()
+        surrogate = torch.min(ratio * a, ratio.clamp(1 - c.clip, 1 + c.clip) * a)
+        if c.dual_clip > 0:
+            surrogate = torch.where(a < 0, torch.max(surrogate, c.dual_clip * a), surrogate)
+        pg = -surrogate.mean()
         v_loss = self.bins.loss(self.model.value_logits(z, e), returns.reshape(-1)).mean()
         entropy = gaussian_entropy(log_std).mean()
         loss = pg + c.value_coef * v_loss - c.entropy_coef * entropy
