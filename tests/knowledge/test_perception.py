@@ -122,6 +122,37 @@ def _bar_view(width: int = 2) -> View:
     return View(depth, seg, K, np.eye(4))
 
 
+def _slanted_view() -> View:
+    """A 32x32 view of a wall (id 0) at 1.5 m and a plane (id 1) seen at a grazing angle: its inverse depth
+    1 + 0.1 u is affine in the column u, so neighbouring pixels differ by 3-7 % in depth."""
+    depth = np.full((32, 32), 1.5, np.float32)
+    seg = np.zeros((32, 32), np.int32)
+    u = np.arange(32)
+    depth[4:28, 4:28] = (1.0 / (1.0 + 0.1 * u[4:28]))[None, :]
+    seg[4:28, 4:28] = 1
+    K = np.array([[32.0, 0, 16], [0, 32.0, 16], [0, 0, 1]])
+    return View(depth, seg, K, np.eye(4))
+
+
+def test_a_slanted_plane_is_not_a_depth_edge():
+    strict = PointFusion(PerceptionConfig(edge_planar=0.0))
+    strict.observe(_slanted_view())
+    planar = PointFusion(PerceptionConfig())
+    planar.observe(_slanted_view())
+    kept = planar.clouds[1].points
+    assert len(strict.clouds.get(1, ())) < 0.2 * len(kept)
+    # every kept point lies on the plane: its inverse depth matches its column
+    col = kept[:, 0] / kept[:, 2] * 32 + 16
+    assert np.allclose(1.0 / kept[:, 2], 1.0 + 0.1 * col, atol=1e-3)
+    # the plane's outline is still an edge: no point from its first or last column
+    assert col.min() > 4.5 and col.max() < 26.5
+    # and the wall next to it stays dropped on the far side
+    wall = planar.clouds[0].points
+    wall_col = np.round(wall[:, 0] / wall[:, 2] * 32 + 16).astype(int)
+    wall_row = np.round(wall[:, 1] / wall[:, 2] * 32 + 16).astype(int)
+    assert not ((wall_row >= 5) & (wall_row < 27) & np.isin(wall_col, [3, 28])).any()
+
+
 def test_a_slender_object_keeps_its_near_side_edge_pixels():
     # every pixel of a 2-pixel bar is a depth-edge pixel: the two-sided filter alone leaves it empty
     strict = PointFusion(PerceptionConfig(slender_pixels=0))

@@ -25,19 +25,34 @@ def _breaks(dn: float, di: float, thr: float, near_ok: bool) -> bool:
 
 
 @njit(cache=True)
-def _edge_free(d: np.ndarray, i: int, w: int, h: int, rel: float, max_depth: float, near_ok: bool = False) -> bool:
+def _axis_edge(
+    d: np.ndarray, i: int, step: int, has_prev: bool, has_next: bool, thr: float, near_ok: bool, planar: float
+) -> bool:
+    """Whether the two neighbours of pixel ``i`` along one image axis (``step`` 1: the row, ``w``: the column)
+    make it a depth edge. A jump on both sides that keeps the inverse depth affine within ``planar`` (relative)
+    is a slanted plane, not an edge: a plane's inverse depth is affine in the pixel coordinates, so a surface
+    seen at a grazing angle (a drawer front from the side) has large first but vanishing second differences."""
+    di = d[i]
+    before = has_prev and _breaks(d[i - step], di, thr, near_ok)
+    if not (before or (has_next and _breaks(d[i + step], di, thr, near_ok))):
+        return False
+    if near_ok or planar <= 0 or not (has_prev and has_next):
+        return True
+    return abs(1.0 / d[i - step] + 1.0 / d[i + step] - 2.0 / di) > planar / di
+
+
+@njit(cache=True)
+def _edge_free(
+    d: np.ndarray, i: int, w: int, h: int, rel: float, max_depth: float, near_ok: bool = False, planar: float = 0.0
+) -> bool:
     di = d[i]
     if not di < max_depth:
         return False
     thr = rel * di
     u = i % w
-    if u < w - 1 and _breaks(d[i + 1], di, thr, near_ok):
+    if _axis_edge(d, i, 1, u > 0, u < w - 1, thr, near_ok, planar):
         return False
-    if u > 0 and _breaks(d[i - 1], di, thr, near_ok):
-        return False
-    if i + w < w * h and _breaks(d[i + w], di, thr, near_ok):
-        return False
-    return not (i >= w and _breaks(d[i - w], di, thr, near_ok))
+    return not _axis_edge(d, i, w, i >= w, i + w < w * h, thr, near_ok, planar)
 
 
 @njit(cache=True)
@@ -56,11 +71,12 @@ def gather_fresh(
     voxel: float,
     loose: np.ndarray | None = None,
     slender: int = 0,
+    planar: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Owner ids, world points and voxel keys, one per (owner, voxel), of the edge-free pixels whose id
     ``want``s them (``want`` / ``thin`` are indexed by id + 1; ``thin`` ids keep only even rows and columns),
     sorted by owner, then voxel key. ``loose`` ids (indexed like ``want``) with fewer than ``slender`` edge-free
-    pixels in this view also keep their pixels on the near side of a depth edge."""
+    pixels in this view also keep their pixels on the near side of a depth edge. ``planar``: see ``_axis_edge``."""
     n = seg.shape[0]
     owner = np.empty(n, np.int64)
     pts = np.empty((n, 3))
@@ -70,7 +86,7 @@ def gather_fresh(
         count = np.zeros(want.shape[0], np.int64)
         for i in range(n):
             s = seg[i] + 1
-            if s > 0 and s < want.shape[0] and loose[s] and _edge_free(depth, i, w, h, rel, max_depth):
+            if s > 0 and s < want.shape[0] and loose[s] and _edge_free(depth, i, w, h, rel, max_depth, False, planar):
                 count[s] += 1
         for s in range(want.shape[0]):
             near[s] = loose[s] and count[s] < slender
@@ -81,7 +97,7 @@ def gather_fresh(
             continue
         if thin[s] and ((i % w) % 2 or (i // w) % 2):
             continue
-        if not _edge_free(depth, i, w, h, rel, max_depth, near[s]):
+        if not _edge_free(depth, i, w, h, rel, max_depth, near[s], planar):
             continue
         d = depth[i]
         cx, cy, cz = rays[i, 0] * d, rays[i, 1] * d, d

@@ -34,7 +34,11 @@ class PerceptionConfig:
     voxel: float = 0.01
     """Voxel edge for downsampling and fusion (m)."""
     edge_relative: float = 0.03
-    """A pixel is a depth edge when a 4-neighbour's depth differs by more than this fraction of its depth."""
+    """A pixel is a depth edge when a 4-neighbour's depth differs by more than this fraction of its depth ..."""
+    edge_planar: float = 0.015
+    """... unless the inverse depth across its two neighbours on that axis is affine within this fraction (a
+    slanted plane, e.g. a closed drawer's front seen from the side; 0: no exception). 0.03 kept more of the
+    cubes' silhouettes (pick-cube in_front_of precision 0.93 -> 0.89); BENCHMARKS.md has the sweep."""
     slender_points: int = 30
     """An object whose cloud holds fewer points than this and that has fewer than ``slender_pixels`` edge-free
     pixels in a view keeps its pixels on the near side of depth edges too: a bar one or two pixels wide (a
@@ -232,6 +236,7 @@ class PointFusion:
                 cfg.voxel,
                 loose,
                 cfg.slender_pixels,
+                cfg.edge_planar,
             ),
         )
 
