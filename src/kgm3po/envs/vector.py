@@ -83,7 +83,7 @@ class _EnvGroup:
 
 
 def _worker(pipe: Any, fns: CloudpickleWrapper, offset: int, space: gym.Space, shm: Any, threads: int) -> None:
-    os.environ.setdefault("LP_NUM_THREADS", str(threads))  # Mesa llvmpipe: one render thread per worker
+    os.environ.setdefault("LP_NUM_THREADS", str(threads))  # Mesa llvmpipe rasteriser threads (0: inline)
     group = None
     try:
         group = _EnvGroup(fns.fn, offset, space, shm)
@@ -119,7 +119,7 @@ class BatchedVectorEnv(VectorEnv):
         env_fns: Sequence[EnvFn],
         num_workers: int | None = None,
         context: str = "forkserver",
-        render_threads: int = 1,
+        render_threads: int = 0,
     ) -> None:
         self.num_envs = len(env_fns)
         if self.num_envs < 1:
