@@ -47,3 +47,12 @@ def test_unsupported_backend_is_rejected(monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "glfw")
     with pytest.raises(ValueError, match="use one of"):
         gl.select_gl_backend()
+
+
+def test_llvmpipe_rasterises_inline_unless_the_user_chose(monkeypatch):
+    monkeypatch.delenv("LP_NUM_THREADS", raising=False)
+    gl.select_gl_backend()
+    assert os.environ["LP_NUM_THREADS"] == "0"
+    monkeypatch.setenv("LP_NUM_THREADS", "2")
+    gl.select_gl_backend()
+    assert os.environ["LP_NUM_THREADS"] == "2"
