@@ -26,6 +26,9 @@ import numpy as np
 from kgm3po.knowledge.boxes import Box, box_iou, fit_box
 from kgm3po.knowledge.kernels import BITS, OFFSET, gather_fresh, median_nn_by_owner, nn_distances, see_through
 
+RAY_CACHE = 16
+"""Intrinsics whose pixel rays ``PointFusion`` keeps (the wrist and four scan cameras need five)."""
+
 
 @dataclass(frozen=True)
 class PerceptionConfig:
@@ -185,11 +188,16 @@ class PointFusion:
         self._packed = None
 
     def _pixel_rays(self, K: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        """Unit-depth rays of every pixel, cached for the last ``RAY_CACHE`` intrinsics: the field of view is
+        randomised per episode, so an unbounded cache grew by 98 kB per camera and episode (5 GB per env
+        worker over 400k env steps)."""
         key = K.tobytes() + bytes(shape)
         rays = self._rays.get(key)
         if rays is None:
             v, u = np.indices(shape)
             rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(shape)], -1).reshape(-1, 3)
+            if len(self._rays) >= RAY_CACHE:
+                del self._rays[next(iter(self._rays))]  # the oldest entry
             self._rays[key] = rays
         return rays
 

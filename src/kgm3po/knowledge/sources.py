@@ -49,7 +49,8 @@ class GraphSource(ABC):
         self.beliefs: dict[str, Belief] = {}
         self.movable: set[int] = set()
         self.affordances: dict[str, frozenset[str]] = {}
-        self._intrinsics: dict[tuple, np.ndarray] = {}
+        self._intrinsics: dict[tuple[int, int, int], tuple[float, np.ndarray]] = {}
+        """(camera, width, height) -> (field of view, K); the field of view is randomised per episode."""
 
     def bind_objects(self, objects: dict[str, Any]) -> None:
         """The task's objects for this episode (labels, affordances)."""
@@ -82,10 +83,11 @@ class GraphSource(ABC):
             frame = sim.render(cam, rgb=False, depth=True, segmentation="objects")
             frame.depth = self.env.events.observe("depth", frame.depth)
         h, w = frame.depth.shape
-        key = (cam, w, h, float(sim.model.cam_fovy[cam]))  # the fov is randomised per episode
-        K = self._intrinsics.get(key)
-        if K is None:
-            K = self._intrinsics[key] = intrinsics(sim.model, cam, w, h)
+        fovy = float(sim.model.cam_fovy[cam])
+        cached = self._intrinsics.get((cam, w, h))
+        if cached is None or cached[0] != fovy:
+            cached = self._intrinsics[(cam, w, h)] = (fovy, intrinsics(sim.model, cam, w, h))
+        K = cached[1]
         return View(frame.depth, frame.segmentation, K, camera_pose(sim.data, cam))
 
 
