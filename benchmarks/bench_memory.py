@@ -1,6 +1,6 @@
 """Resident memory of the vector env's workers over a run (DESIGN §10: flat RSS, no growth).
 
-python benchmarks/bench_memory.py [--task pick-place] [--envs 16] [--rounds 8] [--steps 250]
+python benchmarks/bench_memory.py [--task pick-place] [--obs camera+kg] [--envs 16] [--rounds 8] [--steps 250]
 """
 
 from __future__ import annotations
@@ -25,11 +25,12 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--task", default="pick-place")
     p.add_argument("--robot", default="franka")
+    p.add_argument("--obs", default="camera+kg", help="observation regime (camera+kg exercises the scene graph)")
     p.add_argument("--envs", type=int, default=16)
     p.add_argument("--rounds", type=int, default=8)
     p.add_argument("--steps", type=int, default=250, help="vector steps per round")
     args = p.parse_args()
-    venv = make_vector_env(args.task, args.robot, num_envs=args.envs, num_workers=2)
+    venv = make_vector_env(args.task, args.robot, num_envs=args.envs, num_workers=2, obs_mode=args.obs)
     venv.reset(seed=0)
     rng = np.random.default_rng(0)
     pids = [proc.pid for proc in venv._procs]
