@@ -82,8 +82,8 @@ class _EnvGroup:
             env.close()
 
 
-def _worker(pipe: Any, fns: CloudpickleWrapper, offset: int, space: gym.Space, shm: Any, threads: int) -> None:
-    os.environ.setdefault("LP_NUM_THREADS", str(threads))  # Mesa llvmpipe rasteriser threads (0: inline)
+def _worker(pipe: Any, fns: CloudpickleWrapper, offset: int, space: gym.Space, shm: Any) -> None:
+    # llvmpipe's thread count (LP_NUM_THREADS) is set by kgm3po.sim.gl before the worker's first GL context
     group = None
     try:
         group = _EnvGroup(fns.fn, offset, space, shm)
@@ -119,7 +119,6 @@ class BatchedVectorEnv(VectorEnv):
         env_fns: Sequence[EnvFn],
         num_workers: int | None = None,
         context: str = "forkserver",
-        render_threads: int = 0,
     ) -> None:
         self.num_envs = len(env_fns)
         if self.num_envs < 1:
@@ -157,7 +156,6 @@ class BatchedVectorEnv(VectorEnv):
                     sl.start,
                     self.single_observation_space,
                     self._shm,
-                    render_threads,
                 ),
                 daemon=True,
             )
