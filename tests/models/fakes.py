@@ -36,6 +36,7 @@ def random_obs(batch: int, seed: int = 0, graph: bool = True, image: int = 64) -
         mask = np.zeros((batch, N_MAX), bool)
         for b, n in enumerate(n_valid):
             mask[b, rng.permutation(N_MAX)[:n]] = True
+        mask[:, 0] = True  # slot 0 is the end-effector (the tensor contract)
         nodes = rng.normal(size=(batch, N_MAX, 19 + EMBED)).astype(np.float32)
         edges = rng.random((batch, 9, N_MAX, N_MAX)) < 0.3
         goal_node = np.array([rng.choice(np.flatnonzero(m)) for m in mask], np.int64)

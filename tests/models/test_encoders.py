@@ -15,6 +15,7 @@ from kgm3po.models import (
     encoder_config,
     obs_to_torch,
 )
+from kgm3po.models.graph import NodeInput
 from tests.models.fakes import make_space, random_obs
 
 
@@ -90,7 +91,7 @@ def test_permutation_invariance(kg_encoder: ObservationEncoder) -> None:
     g, pg = obs["graph"], perm_obs["graph"]
     rng = np.random.default_rng(5)
     for b in range(5):
-        perm = rng.permutation(16)  # new slot i holds old node perm[i]
+        perm = np.r_[0, 1 + rng.permutation(15)]  # new slot i holds old node perm[i]; the end-effector stays
         inv = np.argsort(perm)
         pg["nodes"][b] = g["nodes"][b][perm]
         pg["mask"][b] = g["mask"][b][perm]
@@ -135,7 +136,14 @@ def test_gradients_reach_every_gnn_parameter() -> None:
     gnn = enc.graph
     assert isinstance(gnn, GraphEncoder)
     named = dict(gnn.named_parameters())
-    for name in ("input.weight", "query.weight", "key.weight", "value.weight", "out.2.weight"):
+    for name in (
+        "input.geometry.weight",
+        "input.label.weight",
+        "query.weight",
+        "key.weight",
+        "value.weight",
+        "out.2.weight",
+    ):
         assert name in named
     for name, p in named.items():
         assert p.grad is not None and p.grad.abs().sum() > 0, name
@@ -188,3 +196,25 @@ def test_amount_of_padding_is_irrelevant(kg_encoder: ObservationEncoder) -> None
     with torch.no_grad():
         full, short = kg_encoder.graph(t["graph"], t["goal"]), kg_encoder.graph(c, t["goal"])
     torch.testing.assert_close(full, short, atol=1e-5, rtol=0)
+
+
+def test_node_input_resolves_centimetre_moves() -> None:
+    """A 5 cm move of one object changes its input state by > 4 % (a single layer over the raw row: ~2 %)."""
+    changes = []
+    for seed in range(10):
+        torch.manual_seed(seed)
+        rng = np.random.default_rng(seed)
+        nodes = np.zeros((1, 6, 19 + 384), np.float32)
+        nodes[0, :, 0:3] = rng.uniform([0.3, -0.3, 0.0], [0.7, 0.3, 0.3], (6, 3))
+        nodes[0, :, 3:6] = rng.uniform(0.02, 0.1, (6, 3))
+        nodes[0, :, 6] = nodes[0, :, 10] = 1.0
+        label = rng.normal(size=(6, 384))
+        nodes[0, :, 12:396] = label / np.linalg.norm(label, axis=1, keepdims=True)
+        x = torch.from_numpy(nodes)
+        moved = x.clone()
+        moved[0, 3, 0] += 0.05
+        layer, mask = NodeInput(x.shape[-1], 64), torch.ones(1, 6, dtype=torch.bool)
+        with torch.no_grad():
+            a, b = layer(x, mask)[0, 3], layer(moved, mask)[0, 3]
+        changes.append(((a - b).norm() / a.norm()).item())
+    assert np.mean(changes) > 0.04

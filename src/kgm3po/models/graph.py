@@ -4,6 +4,13 @@ Graphs arrive as dense padded tensors (``nodes`` [B, N, F], ``mask`` [B, N], ``e
 ``goal_node`` [B]; ``kgm3po.knowledge.tensors``) with ``N <= 16``, so message passing is a batched dense
 matmul/einsum over the adjacency: no sparse graph library (PyG) is needed, and at this size the dense form
 is both the simplest and a fast one (about 1.2-1.5 ms for a forward of 16 graphs on a 2-core CPU).
+
+Node input (``NodeInput``): the raw feature row mixes metres (centres of ~0.5 m, extents of a few cm), a
+unit-norm 384-d label embedding and 0/1 flags, and one linear layer over that row let the label columns drown
+the geometry (a 5 cm move of the target changed the node state by ~5 %). So geometry and label are projected
+apart and summed: centres and extents in units of ``GEOMETRY_UNIT`` (10 cm), each centre also relative to the
+end-effector (slot 0 by the tensor contract, ``kgm3po.knowledge.graph``) — the offset a reaching policy needs
+— and the label scaled to unit variance per column.
 """
 
 from __future__ import annotations
@@ -13,6 +20,46 @@ from collections.abc import Mapping
 
 import torch
 from torch import nn
+
+from kgm3po.knowledge.tensors import EMBEDDING_START, GEOMETRY, feature_dim
+
+GEOMETRY_UNIT = 0.1
+"""Metres per unit of the centre, offset and extent inputs of ``NodeInput``."""
+
+
+class NodeInput(nn.Module):
+    """Node feature rows [B, N, F] → [B, N, H]: ``W_g [Δc, c, e, rot, flags] / u + W_l √D·label``, then LayerNorm.
+
+    ``Δc`` is the centre minus the end-effector's (slot 0; zero offset when slot 0 is padding), ``c`` the centre,
+    ``e`` the extent (both / ``GEOMETRY_UNIT``), ``rot`` the 6-D rotation, ``flags`` visible / since-seen / moved /
+    affordances, ``label`` the D-dim embedding.
+    """
+
+    def __init__(self, node_dim: int, hidden: int) -> None:
+        super().__init__()
+        self.embed_dim = node_dim - feature_dim(0)
+        if self.embed_dim < 1:
+            raise ValueError(f"node rows of width {node_dim} hold no label embedding (need > {feature_dim(0)})")
+        self.flags = EMBEDDING_START + self.embed_dim
+        geometry = 3 + (GEOMETRY.stop - GEOMETRY.start) + (node_dim - self.flags)
+        self.geometry = nn.Linear(geometry, hidden)
+        self.label = nn.Linear(self.embed_dim, hidden, bias=False)
+        self.norm = nn.LayerNorm(hidden)
+
+    def forward(self, nodes: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        centre = nodes[..., 0:3]
+        ee = centre[:, :1] * mask[:, :1].unsqueeze(-1).to(nodes.dtype)
+        geometry = torch.cat(
+            [
+                (centre - ee) / GEOMETRY_UNIT,
+                nodes[..., 0:6] / GEOMETRY_UNIT,
+                nodes[..., 6:12],
+                nodes[..., self.flags :],
+            ],
+            dim=-1,
+        )
+        label = nodes[..., EMBEDDING_START : self.flags] * math.sqrt(self.embed_dim)
+        return self.norm(self.geometry(geometry) + self.label(label))
 
 
 class RelationalLayer(nn.Module):
@@ -45,7 +92,7 @@ class GraphEncoder(nn.Module):
 
     Padding: masked nodes are zeroed at every layer and all their edges are dropped, so they neither send nor
     receive; the readout attends over valid nodes only. The output is invariant to the padding content and to
-    permutations of the valid nodes (``goal_node`` remapped accordingly).
+    permutations of the valid nodes after slot 0, the end-effector (``goal_node`` remapped accordingly).
 
     Readout: multi-head attention with the query from the goal embedding and keys/values from the node states,
     concatenated with the state of ``goal_node`` (zeros when it is -1 or points at a masked slot), then a
@@ -66,8 +113,7 @@ class GraphEncoder(nn.Module):
         if hidden % heads:
             raise ValueError(f"heads {heads} must divide hidden {hidden}")
         self.relations, self.heads, self.out_dim = relations, heads, out_dim
-        self.input = nn.Linear(node_dim, hidden)
-        self.input_norm = nn.LayerNorm(hidden)
+        self.input = NodeInput(node_dim, hidden)
         self.layers = nn.ModuleList(RelationalLayer(hidden, relations) for _ in range(layers))
         self.query = nn.Linear(goal_dim, hidden)
         self.key = nn.Linear(hidden, hidden, bias=False)  # a key bias only shifts scores by a per-row constant
@@ -80,7 +126,7 @@ class GraphEncoder(nn.Module):
         if edges.shape[-3] != self.relations:
             raise ValueError(f"edges have {edges.shape[-3]} relation types, the encoder expects {self.relations}")
         m = mask.unsqueeze(-1).to(nodes.dtype)  # [B, N, 1]
-        h = self.input_norm(self.input(nodes))  # row-wise, so padding rows only reach their own row...
+        h = self.input(nodes, mask)  # row-wise (plus slot 0's centre), so padding rows reach their own row...
         h = torch.where(mask.unsqueeze(-1), h, torch.zeros((), dtype=h.dtype, device=h.device))  # ...zeroed here
         if self.layers:
             pair = (mask.unsqueeze(-1) & mask.unsqueeze(-2)).unsqueeze(1)  # [B, 1, N, N]
