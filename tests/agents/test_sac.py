@@ -14,6 +14,7 @@ from torch.distributions.transforms import TanhTransform
 from kgm3po.agents import make_agent
 from kgm3po.agents.rollout import flatten
 from kgm3po.agents.sac import SACConfig, pack_bits, random_shift, squashed_gaussian, unpack_bits
+from kgm3po.envs.vector import make_vector_env
 from kgm3po.models import obs_to_torch
 from tests.agents.helpers import collect, gradient_reach
 
@@ -57,6 +58,22 @@ def test_update_runs_utd_times_transitions_gradient_steps(venv):
     assert agent.grad_steps == 10 and agent.env_steps == 40 and not agent.warming_up
     for key in ("critic_loss", "actor_loss", "alpha", "q_mean", "entropy", "buffer_size", "grad_steps", "grad_norm"):
         assert np.isfinite(m[key]), key
+
+
+def test_privileged_state_regime_stores_and_learns():
+    """``--obs state``: no image, so the replay stores ``state`` and the critic update skips the augmentation."""
+    v = make_vector_env("pick-cube", "franka", num_envs=2, num_workers=0, obs_mode="state")
+    try:
+        agent = make_agent("sac", v.single_observation_space, 7, 5, {**FAST, "utd": 0.5, "learning_starts": 8})
+        before = {n: p.clone() for n, p in agent.critic.named_parameters()}
+        for _ in range(2):
+            m = agent.update(collect(agent, v, 4, np.random.default_rng(0)))
+    finally:
+        v.close()
+    assert m["grad_steps"] > 0 and np.isfinite(m["critic_loss"])
+    stored = set(agent.buffer.storage._storage["obs"].keys())
+    assert "state" in stored and "rgb" not in stored
+    assert any(not torch.equal(p, before[n]) for n, p in agent.critic.named_parameters())
 
 
 def test_one_update_on_camera_kg_reaches_and_moves_every_gnn_parameter(kg_venv):

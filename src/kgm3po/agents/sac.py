@@ -206,6 +206,8 @@ class SAC:
         self.use_graph = "graph" in obs_space.spaces
         enc = replace(encoder_config(cfg.encoder), use_graph=self.use_graph)
         self.critic = Critic(obs_space, action_dim, num_tasks, cfg.hidden, enc)
+        self.view = self.critic.encoder.view
+        """``rgb``, or ``state`` in the privileged regime (no image: nothing to augment)."""
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor = Actor(self.critic.feature_dim, action_dim, cfg.hidden, cfg.log_std_min, cfg.log_std_max)
         self.log_alpha = nn.Parameter(torch.tensor(math.log(cfg.init_temperature)))
@@ -248,7 +250,7 @@ class SAC:
     def pack(self, obs: dict) -> dict:
         """A batch of observations in its storage form: the entries the encoder reads, node features and goal
         in float16, edges bit-packed, ``goal_node`` int16."""
-        out = {k: obs[k] for k in ("rgb", "proprio", "task_id")}
+        out = {k: obs[k] for k in (self.view, "proprio", "task_id")}
         out["goal"] = obs["goal"].to(torch.float16)
         if self.use_graph:
             g = obs["graph"]
@@ -262,7 +264,7 @@ class SAC:
 
     def unpack(self, stored: Any) -> dict:
         """Inverse of ``pack`` on a sampled batch (a TensorDict or dict)."""
-        out = {k: stored[k] for k in ("rgb", "proprio", "task_id")}
+        out = {k: stored[k] for k in (self.view, "proprio", "task_id")}
         out["goal"] = stored["goal"].float()
         if self.use_graph:
             g = stored["graph"]
@@ -322,7 +324,7 @@ class SAC:
         c = self.cfg
         batch = self.buffer.sample(c.batch_size)
         obs, next_obs = self.unpack(batch["obs"]), self.unpack(batch["next_obs"])
-        if c.augment:
+        if c.augment and self.view == "rgb":
             obs["rgb"] = random_shift(obs["rgb"], c.shift_pad)
             next_obs["rgb"] = random_shift(next_obs["rgb"], c.shift_pad)
         target = self.td_target(next_obs, batch["reward"], batch["terminated"])
