@@ -53,6 +53,10 @@ class RolloutStepper:
         self.venv = venv
         self.obs, _ = venv.reset(seed=seed)
         self.ep_return = np.zeros(venv.num_envs)
+        self.ep_terms: dict[str, np.ndarray] = {}
+        """Per-env running sums of each weighted reward term of the current episode."""
+        self.term_sums: list[dict[str, float]] = []
+        """Per-term sums of the episodes finished in the latest ``run`` (what the reward was made of)."""
         self.ro: Rollout | None = None
         self.act_s = 0.0
 
@@ -60,6 +64,7 @@ class RolloutStepper:
         if self.ro is None or self.ro.T != T:
             self.ro = Rollout(T, self.obs, self.venv.single_action_space.shape[0])
         ro, episodes = self.ro, []
+        self.term_sums = []
         ro.clear()
         for _ in range(T):
             t0 = time.perf_counter()
@@ -68,11 +73,27 @@ class RolloutStepper:
             nxt, reward, term, trunc, info = self.venv.step(action)
             ro.add(self.obs, action, extras, reward, term, trunc, nxt, info.get("final_obs"), info.get("_final_obs"))
             self.ep_return += reward
-            for i in np.flatnonzero(term | trunc):
+            done = term | trunc
+            self._add_terms(info, done)
+            for i in np.flatnonzero(done):
                 episodes.append((float(self.ep_return[i]), float(info["final_info"]["success"][i])))
                 self.ep_return[i] = 0.0
+                self.term_sums.append({k: float(v[i]) for k, v in self.ep_terms.items()})
+                for v in self.ep_terms.values():
+                    v[i] = 0.0
             self.obs = nxt
         return ro, episodes
+
+    def _add_terms(self, info: dict, done: np.ndarray) -> None:
+        """Add this step's reward terms (a finished episode's last step: from its ``final_info``)."""
+        terms = info.get("reward_terms") or {}
+        final = (info.get("final_info") or {}).get("reward_terms") or {}
+        for name in set(terms) | set(final):
+            if name.startswith("_"):
+                continue
+            value = np.where(done, final.get(name, 0.0), terms.get(name, 0.0)) if final else terms[name]
+            total = self.ep_terms.setdefault(name, np.zeros(self.venv.num_envs))
+            total += np.nan_to_num(np.asarray(value, float))
 
 
 class VectorCollector:
@@ -87,6 +108,10 @@ class VectorCollector:
     @property
     def act_s(self) -> float:
         return self.stepper.act_s
+
+    @property
+    def term_sums(self) -> list[dict[str, float]]:
+        return self.stepper.term_sums
 
     def collect(self, agent: Any, rng: np.random.Generator) -> tuple[Rollout, list[Episode]]:
         return self.stepper.run(agent, agent.cfg.rollout, rng)

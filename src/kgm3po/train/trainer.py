@@ -173,6 +173,7 @@ def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) ->
     try:
         recent_success: deque[float] = deque(maxlen=50)
         recent_return: deque[float] = deque(maxlen=50)
+        recent_terms: deque[dict[str, float]] = deque(maxlen=50)
         bar = tqdm(total=cfg.steps, initial=step, disable=not progress, unit="step", dynamic_ncols=True)
         timing = {"collect_s": 0.0, "act_s": 0.0, "update_s": 0.0}
         t_start, step_start = time.perf_counter(), step
@@ -184,6 +185,7 @@ def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) ->
             for ret, succ in episodes:
                 recent_return.append(ret)
                 recent_success.append(succ)
+            recent_terms.extend(getattr(collector, "term_sums", []))
             step += ro.T * ro.N
             t1 = time.perf_counter()
             torch.set_num_threads(update_threads)
@@ -202,6 +204,9 @@ def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) ->
                 recent_success=float(np.mean(recent_success)) if recent_success else 0.0,
                 recent_return=float(np.mean(recent_return)) if recent_return else 0.0,
             )
+            if recent_terms:  # per-term episode sums of the training reward (Isaac Lab's Episode_Reward/<term>)
+                for name in recent_terms[-1]:
+                    metrics[f"reward/{name}"] = float(np.mean([t.get(name, 0.0) for t in recent_terms]))
             log.scalars(step, metrics)
             bar.update(ro.T * ro.N)
             bar.set_postfix(sps=f"{sps:.0f}", success=f"{metrics['recent_success']:.2f}", refresh=False)
