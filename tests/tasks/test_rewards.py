@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -35,3 +37,15 @@ def test_weights_are_configurable():
     assert parts["success"] == 100.0
     with pytest.raises(ValueError, match="unknown reward term"):
         mgr.set_weight("style", 1.0)
+
+
+def test_proximity_is_off_in_the_task_and_a_bounded_level_when_weighted():
+    mgr = RewardManager(default_terms({}))
+    assert mgr.terms["proximity"].weight == 0.0  # the task's formula (evaluation, calibration) is unchanged
+    mgr.set_weight("proximity", 0.05)
+    levels = [mgr.compute(_ctx(potential=p))[1]["proximity"] / 0.05 for p in (-0.6, -0.3, -0.1, 0.0)]
+    assert levels[-1] == pytest.approx(1.0) and all(0 < a < b for a, b in itertools.pairwise(levels))
+    # a level, not a difference: paid again when nothing changes
+    same = RewardContext(prev=_ctx().cur, cur=_ctx().cur, action=np.zeros(7), q_prev=np.zeros(7), q_cur=np.zeros(7))
+    assert mgr.compute(same)[1]["proximity"] == pytest.approx(0.05 * levels[1])
+    assert mgr.terms["success"].weight > 0.05 / (1 - 0.99)  # hovering forever stays below succeeding

@@ -1,7 +1,7 @@
 """Reward terms of the general formula, as named records (function, weight, parameters).
 
     r = a_succ 1[success] + g_Phi (Phi(s') - Phi(s)) + beta . dpsi - l_a |a|^2 - l_j |q' - q|^2
-        - l_c 1[collision] - l_t
+        - l_c 1[collision] - l_t   (+ w_p proximity(Phi(s')), weight 0 in the task, set for training)
 
 Each term is a ``RewardTerm``; its function reads the quantities ``Task.evaluate()`` returned before and
 after the step (plus the action and joint positions). Signed weights live in config, so a task or a
@@ -38,6 +38,20 @@ def success(ctx: RewardContext, params: Mapping[str, float]) -> float:
 def potential(ctx: RewardContext, params: Mapping[str, float]) -> float:
     """Change of the staged potential Phi (potential-based shaping)."""
     return float(ctx.cur["potential"] - ctx.prev["potential"])
+
+
+def proximity(ctx: RewardContext, params: Mapping[str, float]) -> float:
+    """``1 - tanh(scale * -Phi(s'))`` in (0, 1]: how close the staged potential is to its goal, paid every step.
+
+    Why a level term next to the potential difference: a potential difference cancels out of the advantage
+    once the critic can compute Phi (Ng et al. 1999 — the advantages are exactly those of the unshaped task),
+    which a critic that reads the scene graph or the privileged state soon can; what is left is the sparse
+    success and the penalties, whose optimum is to hold still. This term is not a difference, so it stays in
+    the advantage. Off in the task's formula (weight 0, so evaluation returns and calibration are unchanged);
+    the trainer's training envs weight it (``TrainConfig.reward_weights``). Keep ``weight / (1 - gamma)`` below
+    the success reward, or hovering next to the goal forever (time limits bootstrap) would beat succeeding.
+    """
+    return float(1.0 - np.tanh(params["scale"] * max(0.0, -float(ctx.cur["potential"]))))
 
 
 def events(ctx: RewardContext, params: Mapping[str, float]) -> float:
@@ -81,6 +95,7 @@ def default_terms(events_beta: Mapping[str, float], success_weight: float = 10.0
     return [
         RewardTerm("success", success, success_weight),
         RewardTerm("potential", potential, 5.0),
+        RewardTerm("proximity", proximity, 0.0, {"scale": 3.0}),
         RewardTerm("events", events, 1.0, dict(events_beta)),
         RewardTerm("action", action_l2, -0.01),
         RewardTerm("joint_motion", joint_motion_l2, -0.01),
