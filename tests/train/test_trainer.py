@@ -141,3 +141,12 @@ def test_multi_task_training_evaluates_every_task(tmp_path: Path):
     assert [r["task"] for r in rows] == ["pick-cube", "pick-place", "open-cabinet", "po-pick", "po-pick-place"]
     summary = json.loads((run / "eval.json").read_text())
     assert set(summary["tasks"]) == {r["task"] for r in rows}
+
+
+def test_training_envs_weight_the_proximity_term_unless_overridden():
+    from kgm3po.train.trainer import TRAINING_REWARD_WEIGHTS, TrainConfig
+
+    assert TrainConfig().reward_weights == TRAINING_REWARD_WEIGHTS == {"proximity": 0.05}
+    cfg = TrainConfig(reward_weights={"proximity": 0.0, "collision": -0.05})
+    assert cfg.reward_weights == {"proximity": 0.0, "collision": -0.05}
+    assert TrainConfig(**{**vars(cfg)}).reward_weights == cfg.reward_weights  # a resumed config is unchanged

@@ -48,6 +48,12 @@ MUST_MATCH = [
     "agent_config",
 ]
 
+TRAINING_REWARD_WEIGHTS: dict[str, float] = {"proximity": 0.05}
+"""Reward-term weights every training env gets unless ``reward_weights`` overrides them: the proximity level
+term (``kgm3po.tasks.rewards.proximity``), without which an agent whose critic sees the scene graph or the
+state gets no dense signal from the potential difference (BENCHMARKS.md, session 6). 0.05 keeps hovering at
+the goal (0.05 / (1 - 0.99) = 5) below the success reward (10)."""
+
 
 @dataclass
 class TrainConfig:
@@ -74,8 +80,9 @@ class TrainConfig:
     """Env steps between checkpoints."""
     randomisation: str = "default"
     reward_weights: dict[str, float] = field(default_factory=dict)
-    """Training envs' reward-term weight overrides by term name (evaluation keeps the task's weights, so
-    normalised scores stay comparable)."""
+    """Training envs' reward-term weight overrides by term name, on top of ``TRAINING_REWARD_WEIGHTS``
+    (evaluation keeps the task's weights, so normalised scores stay comparable); the run's config.json
+    records the merged weights."""
     curriculum: str = "default"
     """Training-env curriculum preset (``default``: lift / open tolerances tightened and randomisation ramped
     in over the first 200k / 300k env steps, shaping weight faded over 1M; ``none``). It is a function of
@@ -97,6 +104,7 @@ class TrainConfig:
         if self.task != "all":
             task_class(self.task)
         self.obs = agent_obs(self.agent, self.obs or None)
+        self.reward_weights = {**TRAINING_REWARD_WEIGHTS, **self.reward_weights}
         for task in self.tasks:
             terms = [t.name for t in task_class(task)().reward_terms()]
             unknown = sorted(set(self.reward_weights) - set(terms))
