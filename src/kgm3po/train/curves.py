@@ -15,7 +15,8 @@ from kgm3po.train.run_dir import load_config
 
 
 def plot_curves(runs: list[Path], out: Path, title: str = "") -> Path:
-    """One line per run and task (label: agent / task), success (left) and normalised score (right)."""
+    """One line per run and task (label: agent (obs) / task [training reward weights]), success (left) and
+    normalised score (right)."""
     fig, (ax_s, ax_n) = plt.subplots(1, 2, figsize=(10, 3.6))
     for run in runs:
         cfg = load_config(run)
@@ -24,7 +25,8 @@ def plot_curves(runs: list[Path], out: Path, title: str = "") -> Path:
             continue
         for task in sorted({r.get("task") or cfg["task"] for r in rows}):
             mine = [r for r in rows if (r.get("task") or cfg["task"]) == task]
-            label = f"{cfg['agent']} ({cfg.get('obs', '?')}) / {task}"
+            weights = ", ".join(f"{k} {v:g}" for k, v in sorted((cfg.get("reward_weights") or {}).items()))
+            label = f"{cfg['agent']} ({cfg.get('obs', '?')}) / {task}" + (f" [{weights}]" if weights else "")
             steps = [r["step"] for r in mine]
             ax_s.plot(steps, [r["success"] for r in mine], marker="o", ms=3, label=label)
             ax_n.plot(steps, [r["normalized_score"] for r in mine], marker="o", ms=3, label=label)
