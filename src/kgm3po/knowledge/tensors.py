@@ -17,6 +17,8 @@ from kgm3po.knowledge.relations import RELATIONS
 from kgm3po.tasks.base import AFFORDANCES
 
 GEOMETRY = slice(0, 12)
+CENTRE, EXTENT, ROTATION = slice(0, 3), slice(3, 6), slice(6, 12)
+"""The columns of ``GEOMETRY``."""
 EMBEDDING_START = 12
 
 

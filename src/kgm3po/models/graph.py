@@ -21,7 +21,7 @@ from collections.abc import Mapping
 import torch
 from torch import nn
 
-from kgm3po.knowledge.tensors import EMBEDDING_START, GEOMETRY, feature_dim
+from kgm3po.knowledge.tensors import CENTRE, EMBEDDING_START, EXTENT, GEOMETRY, ROTATION, feature_dim
 
 GEOMETRY_UNIT = 0.1
 """Metres per unit of the centre, offset and extent inputs of ``NodeInput``."""
@@ -47,13 +47,14 @@ class NodeInput(nn.Module):
         self.norm = nn.LayerNorm(hidden)
 
     def forward(self, nodes: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        centre = nodes[..., 0:3]
+        centre = nodes[..., CENTRE]
         ee = centre[:, :1] * mask[:, :1].unsqueeze(-1).to(nodes.dtype)
         geometry = torch.cat(
             [
                 (centre - ee) / GEOMETRY_UNIT,
-                nodes[..., 0:6] / GEOMETRY_UNIT,
-                nodes[..., 6:12],
+                centre / GEOMETRY_UNIT,
+                nodes[..., EXTENT] / GEOMETRY_UNIT,
+                nodes[..., ROTATION],
                 nodes[..., self.flags :],
             ],
             dim=-1,
