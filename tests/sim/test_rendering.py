@@ -66,3 +66,48 @@ def test_render_size_is_configurable(camera_env):
 def test_unknown_render_mode_is_rejected(camera_env):
     with pytest.raises(ValueError, match="valid modes: fast, full"):
         Renderer(camera_env.sim.model, 64, 64, "pretty")
+
+
+@pytest.mark.parametrize("task", ["pick-cube", "pick-place", "open-cabinet", "po-pick", "po-pick-place"])
+@pytest.mark.parametrize("robot", ["franka", "ur5e"])
+def test_geometry_masks_equal_the_objects_pass(task, robot):
+    """``segmentation="geometry"`` (analytic shapes on the first pass's depth) gives the image of the objects-
+    only GL pass, robot occlusion included, on the wrist and scan views along random-action episodes."""
+    from kgm3po.envs import make_env
+
+    env = make_env(task, robot, obs_mode="camera")
+    sim = env.unwrapped.sim
+    rng = np.random.default_rng(0)
+    differ = total = 0
+    labels: set[int] = set()
+    try:
+        env.reset(seed=0)
+        for _ in range(4):
+            for cam in (WRIST_CAMERA, *SCAN_CAMERAS):
+                cid = sim.model.camera(cam).id
+                for mode in ("fast", "full"):
+                    a = sim.render(cid, mode=mode, rgb=False, depth=True, segmentation="objects").segmentation
+                    b = sim.render(cid, mode=mode, rgb=False, depth=True, segmentation="geometry").segmentation
+                    differ += int((a != b).sum())
+                    total += a.size
+                    labels |= set(np.unique(a).tolist())
+            env.step(rng.uniform(-1, 1, env.action_space.shape))
+    finally:
+        env.close()
+    occluder = sim.scene.instance_id("robot")
+    assert occluder in labels and len(labels - {-1, occluder}) >= 2  # robot, table and objects were in view
+    assert differ <= 1e-4 * total, f"{differ} of {total} pixels differ"
+
+
+def test_geometry_masks_fall_back_to_the_pass_for_meshes(camera_env):
+    sim = camera_env.sim
+    r = Renderer(sim.model, 32, 32, "fast", sim.scene.geom_instance, sim.scene.instance_id("robot"))
+    try:
+        r._mask_geoms = None  # as for a model with a mesh among the object geoms
+        camera_env.reset(seed=0)
+        cam = sim.model.camera(WRIST_CAMERA).id
+        a = r.render(sim.data, cam, rgb=False, segmentation="geometry").segmentation
+        b = r.render(sim.data, cam, rgb=False, segmentation="objects").segmentation
+        assert np.array_equal(a, b)
+    finally:
+        r.close()
