@@ -187,7 +187,7 @@ class ManipulationEnv(gym.Env):
     def _observation(self, reset: bool = False) -> dict[str, Any]:
         obs: dict[str, Any] = {}
         if self.kg is not None:  # one render: RGB for the policy, depth + masks for the graph
-            frame = self.sim.render(self._wrist, mode=self.render_quality, depth=True, segmentation="geometry")
+            frame = self.sim.render(self._wrist, mode=self.render_quality, depth=True, segmentation="objects")
             frame.depth = self.events.observe("depth", frame.depth)
             if reset:
                 self.kg.reset(frame, self.np_random)

@@ -80,7 +80,7 @@ class GraphSource(ABC):
         sim = self.env.sim
         cam = sim.model.camera(camera).id
         if frame is None:
-            frame = sim.render(cam, rgb=False, depth=True, segmentation="geometry")
+            frame = sim.render(cam, rgb=False, depth=True, segmentation="objects")
             frame.depth = self.env.events.observe("depth", frame.depth)
         h, w = frame.depth.shape
         fovy = float(sim.model.cam_fovy[cam])

@@ -15,9 +15,6 @@ Segmentation costs a second pass. ``segmentation="objects"`` makes it cheap: the
 scene objects (geom group 0, a handful of boxes) and every pixel where the first pass saw something nearer
 (the robot) gets the ``occluder`` instance id — the same image as the full pass except for ties at
 robot/object contact edges, at a fraction of the cost (llvmpipe pays ~10-30 us per drawn geom at 64x64).
-``segmentation="geometry"`` gives the same image with no second pass: the first pass's depth buffer is tested
-against the object geoms' analytic shapes (``masks.py``). It needs every object geom (group 0) to be a box,
-sphere, capsule or cylinder; with any other shape (a mesh) it falls back to the ``objects`` pass.
 """
 
 from __future__ import annotations
@@ -31,13 +28,12 @@ import mujoco
 import numpy as np
 
 from kgm3po.sim.gl import gl_context
-from kgm3po.sim.masks import SHAPES, TOLERANCE, geom_slack, geometry_mask
 
 _LIVE: weakref.WeakSet[Renderer] = weakref.WeakSet()
 RENDER_MODES = ("fast", "full")
 FAST_LIGHTS = 2
 _FLIP_YZ = np.diag([1.0, -1.0, -1.0])
-SEGMENTATION_MODES = ("full", "objects", "geometry")
+SEGMENTATION_MODES = ("full", "objects")
 OBJECT_GROUPS = (1, 0, 0, 0, 0, 0)
 _OCCLUSION_EPS = 1e-7
 
@@ -109,7 +105,6 @@ class Renderer:
         q.offsamples = 0
         if mode == "fast":  # coarse tessellation of capsules and cylinders
             q.numslices, q.numstacks, q.numquads = 8, 2, 1
-        tessellation = (q.numslices, q.numstacks)
         try:
             self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
         finally:
@@ -142,16 +137,6 @@ class Renderer:
         extent = model.stat.extent
         self._near = np.float64(np.float32(model.vis.map.znear * extent))
         self._far = np.float64(np.float32(model.vis.map.zfar * extent))
-        groups0 = np.flatnonzero(model.geom_group == 0)
-        self._mask_geoms = groups0 if np.isin(model.geom_type[groups0], SHAPES).all() else None
-        """Object geoms for ``segmentation="geometry"``; None when one is not a primitive (use the pass)."""
-        if self._mask_geoms is not None:
-            g = self._mask_geoms
-            self._mask_static = (
-                model.geom_type[g].astype(np.int64),
-                (geom_instance[g] if geom_instance is not None else g).astype(np.int32),
-                geom_slack(model, g, *tessellation),
-            )
 
     def render(
         self,
@@ -171,10 +156,8 @@ class Renderer:
         mujoco.mjv_updateScene(self.model, data, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         if self.mode == "fast":  # headlight + key light only: each light costs ~0.15 ms per frame in llvmpipe
             self._scene.nlight = min(self._scene.nlight, FAST_LIGHTS)
-        if seg_mode == "geometry" and self._mask_geoms is None:
-            seg_mode = "objects"
         frame = Frame()
-        need_z = depth or seg_mode in ("objects", "geometry")
+        need_z = depth or seg_mode == "objects"
         if rgb or need_z:
             mujoco.mjr_render(self._rect, self._scene, self._ctx)
             mujoco.mjr_readPixels(self._rgb if rgb else None, self._zbuf if need_z else None, self._rect, self._ctx)
@@ -186,8 +169,6 @@ class Renderer:
             frame.segmentation = self._segment()
         elif seg_mode == "objects":
             frame.segmentation = self._segment_objects(data)
-        elif seg_mode == "geometry":
-            frame.segmentation = self._segment_geometry(data, camera)
         return frame
 
     def _metric_depth(self, zbuf: np.ndarray) -> np.ndarray:
@@ -239,16 +220,6 @@ class Renderer:
         # depth-buffer value in both; anything strictly nearer in the first pass is an occluder.
         seg[(self._zbuf > self._seg_zbuf + _OCCLUSION_EPS)[::-1]] = self.occluder
         return seg
-
-    def _segment_geometry(self, data: mujoco.MjData, camera: int) -> np.ndarray:
-        """The ``objects`` image from the first pass's depth buffer and the object geoms' poses (``masks.py``)."""
-        g = self._mask_geoms
-        kinds, instance, slack = self._mask_static
-        K = intrinsics(self.model, camera, self.width, self.height)
-        return geometry_mask(
-            self._zbuf, self._near, self._far, K, camera_pose(data, camera), kinds,
-            data.geom_xpos[g], data.geom_xmat[g], self.model.geom_size[g], instance, slack, TOLERANCE, self.occluder,
-        )  # fmt: skip
 
     def close(self) -> None:
         """Free the GL resources in this renderer's own context (freeing them in whichever context is
