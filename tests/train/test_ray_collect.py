@@ -73,8 +73,12 @@ def test_two_actors_collect_interleaved_tasks_and_shut_down():
         assert (ro2.T, ro2.N) == (8, 4) and agent.update(ro2)["policy_lag"] == 1.0
         assert col.act_s > 0
         col.batch = 1  # learner_batch 1: the first finished unroll; the other actor keeps going
-        ro3, _ = col.collect(agent, rng)
+        ro3, episodes = col.collect(agent, rng)
         assert ro3.N == 2 and ro3.obs["task_id"][0].argmax(-1).tolist() in ([0, 1], [2, 3])
+        # that actor's steps 17-24: its envs' first (24-step) episodes end, each with its reward-term sums
+        assert len(episodes) >= 1 and len(col.term_sums) == len(episodes)
+        for (ret, _), terms in zip(episodes, col.term_sums, strict=True):
+            assert {"success", "potential", "time"} <= set(terms) and np.isclose(sum(terms.values()), ret, atol=1e-6)
         col.batch = 2
         ray.kill(col._actors[1])
         with pytest.raises(RuntimeError, match="IMPALA actor 1 of 2 failed") as err:

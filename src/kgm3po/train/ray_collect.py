@@ -59,14 +59,16 @@ class _Actor:
         )
         self.stepper = RolloutStepper(self.venv, seed)
 
-    def unroll(self, policy_state: dict[str, Any], step: int) -> tuple[Rollout, list[Episode], float]:
+    def unroll(
+        self, policy_state: dict[str, Any], step: int
+    ) -> tuple[Rollout, list[Episode], float, list[dict[str, float]]]:
         """One unroll of ``rollout`` steps with the given weights, the envs' curriculum at the trainer's env-step
-        count ``step``: (rollout, finished episodes, seconds acting)."""
+        count ``step``: (rollout, finished episodes, seconds acting, each finished episode's reward-term sums)."""
         self.agent.load_policy_state(policy_state)
         self.venv.call("set_progress", step)
         before = self.stepper.act_s
         ro, episodes = self.stepper.run(self.agent, self.agent.cfg.rollout, self.rng)
-        return ro, episodes, self.stepper.act_s - before
+        return ro, episodes, self.stepper.act_s - before, self.stepper.term_sums
 
 
 def _one_line(exc: BaseException) -> str:
@@ -94,6 +96,8 @@ class RayCollector:
         self._actors: list[Any] = []
         self._pending: dict[Any, int] = {}
         self._act_s = 0.0
+        self.term_sums: list[dict[str, float]] = []
+        """Reward-term sums of the episodes the last ``collect`` returned, in the same order."""
         self._step = 0
         self._closed = False
         self._failed = ""
@@ -144,7 +148,7 @@ class RayCollector:
         if not self._pending:
             self._launch(agent, list(range(self.actors_n)), self._step)
         ready, _ = ray.wait(list(self._pending), num_returns=self.batch)
-        results: dict[int, tuple[Rollout, list[Episode], float]] = {}
+        results: dict[int, tuple[Rollout, list[Episode], float, list[dict[str, float]]]] = {}
         for ref in ready:
             i = self._pending.pop(ref)
             try:
@@ -156,6 +160,7 @@ class RayCollector:
         ro = concat([results[i][0] for i in order])
         self._launch(agent, order, self._step + ro.T * ro.N)  # they run while the trainer counts and updates
         self._act_s += sum(results[i][2] for i in order)
+        self.term_sums = [t for i in order for t in results[i][3]]
         return ro, [ep for i in order for ep in results[i][1]]
 
     def close(self) -> None:

@@ -193,7 +193,7 @@ def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) ->
             for ret, succ in episodes:
                 recent_return.append(ret)
                 recent_success.append(succ)
-            recent_terms.extend(getattr(collector, "term_sums", []))
+            recent_terms.extend(collector.term_sums)
             step += ro.T * ro.N
             t1 = time.perf_counter()
             torch.set_num_threads(update_threads)
