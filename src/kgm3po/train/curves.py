@@ -14,9 +14,16 @@ from kgm3po.train.logging import read_metrics
 from kgm3po.train.run_dir import load_config
 
 
+def run_label(cfg: dict, task: str) -> str:
+    """``agent (obs) / task [training reward weights] {--set overrides}`` of a run's config."""
+    weights = ", ".join(f"{k} {v:g}" for k, v in sorted((cfg.get("reward_weights") or {}).items()))
+    sets = ", ".join(f"{k}={v}" for k, v in sorted((cfg.get("agent_config") or {}).items()))
+    label = f"{cfg['agent']} ({cfg.get('obs', '?')}) / {task}" + (f" [{weights}]" if weights else "")
+    return label + (f" {{{sets}}}" if sets else "")
+
+
 def plot_curves(runs: list[Path], out: Path, title: str = "") -> Path:
-    """One line per run and task (label: agent (obs) / task [training reward weights]), success (left) and
-    normalised score (right)."""
+    """One line per run and task (labelled by ``run_label``), success (left) and normalised score (right)."""
     fig, (ax_s, ax_n) = plt.subplots(1, 2, figsize=(10, 3.6))
     for run in runs:
         cfg = load_config(run)
@@ -25,8 +32,7 @@ def plot_curves(runs: list[Path], out: Path, title: str = "") -> Path:
             continue
         for task in sorted({r.get("task") or cfg["task"] for r in rows}):
             mine = [r for r in rows if (r.get("task") or cfg["task"]) == task]
-            weights = ", ".join(f"{k} {v:g}" for k, v in sorted((cfg.get("reward_weights") or {}).items()))
-            label = f"{cfg['agent']} ({cfg.get('obs', '?')}) / {task}" + (f" [{weights}]" if weights else "")
+            label = run_label(cfg, task)
             steps = [r["step"] for r in mine]
             ax_s.plot(steps, [r["success"] for r in mine], marker="o", ms=3, label=label)
             ax_n.plot(steps, [r["normalized_score"] for r in mine], marker="o", ms=3, label=label)
