@@ -41,12 +41,14 @@ def plot_curves(runs: list[Path], out: Path, title: str = "") -> Path:
     for ax in (ax_s, ax_n):
         ax.grid(alpha=0.3)
         ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:.0f}k"))
-    ax_s.legend(fontsize=8)
+    handles, labels = ax_s.get_legend_handles_labels()
+    # below both panels, one line per run: ablation labels are longer than a panel is wide
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), fontsize=8, frameon=False)
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return out
 
