@@ -16,10 +16,10 @@ from kgm3po.knowledge.noise import NoiseConfig, perturb
 from kgm3po.knowledge.relations import RELATIONS
 from kgm3po.tasks.base import AFFORDANCES
 
-GEOMETRY = slice(0, 12)
 CENTRE, EXTENT, ROTATION = slice(0, 3), slice(3, 6), slice(6, 12)
-"""The columns of ``GEOMETRY``."""
-EMBEDDING_START = 12
+GEOMETRY = slice(CENTRE.start, ROTATION.stop)
+"""Centre, extent and rotation columns together."""
+EMBEDDING_START = GEOMETRY.stop
 
 
 def feature_dim(embed_dim: int) -> int:

@@ -41,7 +41,8 @@ class NodeInput(nn.Module):
         if self.embed_dim < 1:
             raise ValueError(f"node rows of width {node_dim} hold no label embedding (need > {feature_dim(0)})")
         self.flags = EMBEDDING_START + self.embed_dim
-        geometry = 3 + (GEOMETRY.stop - GEOMETRY.start) + (node_dim - self.flags)
+        # centre relative to the end-effector, then the node's own geometry and flags
+        geometry = (CENTRE.stop - CENTRE.start) + (GEOMETRY.stop - GEOMETRY.start) + (node_dim - self.flags)
         self.geometry = nn.Linear(geometry, hidden)
         self.label = nn.Linear(self.embed_dim, hidden, bias=False)
         self.norm = nn.LayerNorm(hidden)
