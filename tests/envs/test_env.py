@@ -98,7 +98,17 @@ def test_reward_terms_in_info_sum_to_reward(camera_env):
     camera_env.reset(seed=2)
     _, r, _, _, info = camera_env.step(np.r_[0.2, 0.1, -0.5, 0, 0, 0.1, 0.0])
     terms = info["reward_terms"]
-    assert set(terms) == {"success", "potential", "proximity", "events", "action", "joint_motion", "collision", "time"}
+    assert set(terms) == {
+        "success",
+        "potential",
+        "proximity",
+        "holding",
+        "events",
+        "action",
+        "joint_motion",
+        "collision",
+        "time",
+    }
     assert r == pytest.approx(sum(terms.values()))
     assert terms["time"] < 0 and terms["action"] < 0
 

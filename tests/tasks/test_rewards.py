@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from kgm3po.tasks.rewards import RewardContext, RewardManager, default_terms
+from kgm3po.tasks.rewards import RewardContext, RewardManager, default_terms, holding
 
 
 def _ctx(**cur):
@@ -24,7 +24,7 @@ def test_terms_follow_the_general_formula():
     assert parts["success"] == w["success"]
     assert parts["potential"] == pytest.approx(w["potential"] * 0.2)
     assert parts["events"] == pytest.approx(2.0)
-    assert parts["action"] == pytest.approx(w["action"] * 7 * 0.25)
+    assert parts["action"] == pytest.approx(w["action"] * 6 * 0.25)  # the gripper command is not an effort
     assert parts["joint_motion"] == pytest.approx(w["joint_motion"] * 7 * 0.01)
     assert parts["collision"] == w["collision"] < 0
     assert total == pytest.approx(sum(parts.values()))
@@ -49,3 +49,18 @@ def test_proximity_is_off_in_the_task_and_a_bounded_level_when_weighted():
     same = RewardContext(prev=_ctx().cur, cur=_ctx().cur, action=np.zeros(7), q_prev=np.zeros(7), q_cur=np.zeros(7))
     assert mgr.compute(same)[1]["proximity"] == pytest.approx(0.05 * levels[1])
     assert mgr.terms["success"].weight > 0.05 / (1 - 0.99)  # hovering forever stays below succeeding
+
+
+def test_holding_is_off_in_the_task_and_paid_every_step_a_grasp_lasts():
+    mgr = RewardManager(default_terms({"grasped": 1.0}))
+    assert mgr.terms["holding"].weight == 0.0
+    mgr.set_weight("holding", 0.1)
+    assert mgr.compute(_ctx())[1]["holding"] == 0.0
+    gained = mgr.compute(_ctx(grasped=1.0))[1]
+    assert gained["holding"] == pytest.approx(0.1) and gained["events"] == pytest.approx(1.0)
+    held = {**_ctx().cur, "grasped": 1.0}
+    still = RewardContext(prev=held, cur=held, action=np.zeros(7), q_prev=np.zeros(7), q_cur=np.zeros(7))
+    parts = mgr.compute(still)[1]
+    assert parts["holding"] == pytest.approx(0.1) and parts["events"] == 0.0  # the level stays, the increment not
+    no_grasp = RewardContext(prev={}, cur={}, action=np.zeros(7), q_prev=np.zeros(7), q_cur=np.zeros(7))
+    assert holding(no_grasp, {}) == 0.0  # a task without a grasp indicator

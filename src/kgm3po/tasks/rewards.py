@@ -1,7 +1,8 @@
 """Reward terms of the general formula, as named records (function, weight, parameters).
 
-    r = a_succ 1[success] + g_Phi (Phi(s') - Phi(s)) + beta . dpsi - l_a |a|^2 - l_j |q' - q|^2
-        - l_c 1[collision] - l_t   (+ w_p proximity(Phi(s')), weight 0 in the task, set for training)
+    r = a_succ 1[success] + g_Phi (Phi(s') - Phi(s)) + beta . dpsi - l_a |a_arm|^2 - l_j |q' - q|^2
+        - l_c 1[collision] - l_t   (+ w_p proximity(Phi(s')) + w_h 1[grasped(s')], weights 0 in the task,
+        set for training)
 
 Each term is a ``RewardTerm``; its function reads the quantities ``Task.evaluate()`` returned before and
 after the step (plus the action and joint positions). Signed weights live in config, so a task or a
@@ -54,14 +55,31 @@ def proximity(ctx: RewardContext, params: Mapping[str, float]) -> float:
     return float(1.0 - np.tanh(params["scale"] * max(0.0, -float(ctx.cur["potential"]))))
 
 
+def holding(ctx: RewardContext, params: Mapping[str, float]) -> float:
+    """1 while the task's grasp indicator (``grasped``: the target, or the drawer handle) is set after the step.
+
+    A level for the same reason as ``proximity``: the ``grasped`` event increment is a difference, so it too
+    cancels out of an informed critic's advantage, and the staged potential does not change when a grasp
+    starts (before lifting, ``target_to_goal`` is the full lift height either way). Without a per-step value
+    for holding, a grasp is worth nothing until the lift completes. ManiSkill's dense PickCube reward has the
+    same ``is_grasped`` level. Weight 0 in the task; the trainer sets it for training envs.
+    """
+    return float(ctx.cur.get("grasped", 0.0))
+
+
 def events(ctx: RewardContext, params: Mapping[str, float]) -> float:
     """beta . dpsi: weighted increments of event indicators (params map event name -> beta)."""
     return float(sum(beta * (float(ctx.cur[k]) - float(ctx.prev[k])) for k, beta in params.items()))
 
 
 def action_l2(ctx: RewardContext, params: Mapping[str, float]) -> float:
-    """|a|^2."""
-    return float(np.dot(ctx.action, ctx.action))
+    """|a_arm|^2: the squared TCP motion command, the last (gripper) entry left out.
+
+    The gripper entry is an absolute command (-1 open ... +1 closed), not an effort: penalising its square
+    paid the policy to keep the gripper half closed (command 0), too narrow for a 4 cm cube, so no agent
+    opened it to grasp (BENCHMARKS.md, session 8)."""
+    arm = ctx.action[:-1]
+    return float(np.dot(arm, arm))
 
 
 def joint_motion_l2(ctx: RewardContext, params: Mapping[str, float]) -> float:
@@ -96,6 +114,7 @@ def default_terms(events_beta: Mapping[str, float], success_weight: float = 10.0
         RewardTerm("success", success, success_weight),
         RewardTerm("potential", potential, 5.0),
         RewardTerm("proximity", proximity, 0.0, {"scale": 3.0}),
+        RewardTerm("holding", holding, 0.0),
         RewardTerm("events", events, 1.0, dict(events_beta)),
         RewardTerm("action", action_l2, -0.01),
         RewardTerm("joint_motion", joint_motion_l2, -0.01),
