@@ -34,3 +34,10 @@ def test_custom_term_and_bad_input():
         env.set_progress(-1)
     with pytest.raises(ValueError, match="valid presets"):
         make_env("pick-place", "ur5e", curriculum="fast")
+
+
+def test_an_explicit_reward_weight_is_not_overwritten_by_the_curriculum():
+    env = make_env("pick-cube", "franka", obs_mode="state", curriculum="default", reward_weights={"potential": 0.0})
+    values = env.set_progress(100_000)
+    assert "shaping" not in values and env.task.config.lift_height == pytest.approx(0.04)  # the others still run
+    assert env.rewards.terms["potential"].weight == 0.0

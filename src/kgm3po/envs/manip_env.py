@@ -16,7 +16,7 @@ from kgm3po.sim.rendering import RENDER_MODES
 from kgm3po.sim.robots import ROBOTS
 from kgm3po.sim.scene import SCAN_CAMERAS, WRIST_CAMERA, CameraConfig, SceneBuilder, SimConfig
 from kgm3po.tasks import TASK_ORDER, TaskConfig, task_class
-from kgm3po.tasks.curriculum import CurriculumManager, CurriculumTargets, CurriculumTerm
+from kgm3po.tasks.curriculum import CurriculumManager, CurriculumTargets, CurriculumTerm, reward_weight
 from kgm3po.tasks.curriculum import preset_terms as curriculum_presets
 from kgm3po.tasks.events import EventManager, EventTerm
 from kgm3po.tasks.rewards import RewardContext, RewardManager
@@ -47,7 +47,8 @@ class ManipulationEnv(gym.Env):
     ``randomisation``: a preset (``default``: every domain-randomisation term on; ``none``) or a list of
     ``EventTerm``; ``curriculum``: a preset (``none``, ``default``) or a list of ``CurriculumTerm``, driven
     by ``set_progress(step)``; ``split``: ``train`` or ``novel`` (held-out colours, sizes, layouts);
-    ``reward_weights``: overrides of the task's reward-term weights by term name (e.g. ``{"collision": -0.05}``).
+    ``reward_weights``: overrides of the task's reward-term weights by term name (e.g. ``{"collision": -0.05}``);
+    an overridden term is pinned (curriculum terms that schedule its weight are dropped).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -100,6 +101,8 @@ class ManipulationEnv(gym.Env):
             self.task.recoloured_geoms(self.sim),
         )
         cterms = curriculum_presets(curriculum) if isinstance(curriculum, str) else list(curriculum)
+        # an explicit weight pins its term: a curriculum schedule would overwrite it at every progress update
+        cterms = [t for t in cterms if t.fn is not reward_weight or t.params["term"] not in (reward_weights or {})]
         self.curriculum = CurriculumManager(cterms, CurriculumTargets(self.task, self.rewards, self.events))
         self.randomisation = randomisation if isinstance(randomisation, str) else "custom"
         self.horizon = self.task.horizon
