@@ -8,7 +8,7 @@ import torch
 
 from kgm3po.agents import make_agent
 from kgm3po.agents.actor_critic import gae
-from kgm3po.agents.common import TwoHot
+from kgm3po.agents.common import TwoHot, gaussian_log_prob
 from kgm3po.agents.m3po import M3POConfig
 from kgm3po.agents.planner import PlannerConfig, plan
 from kgm3po.models import obs_to_torch
@@ -99,3 +99,20 @@ def test_gae_bootstraps_truncation_but_not_termination():
     assert torch.allclose(adv[:, 0], torch.tensor([1.5, 1.0]))  # terminated: V(s') ignored
     adv = gae(r, v, nv, trunc, torch.tensor([[0.0], [1.0]]), 0.5, 1.0)
     assert torch.allclose(adv[:, 0], torch.tensor([2.5, 3.0]))  # truncated: 1 + 0.5 * 4 at the end
+
+
+def test_ratio_uses_the_unclamped_sample(venv):
+    # a policy mean at the bound: about half the samples leave [-1, 1]; the env gets them clamped, the stored
+    # log-probability is the one of the sample itself (as in PPO), so a fresh evaluation reproduces it
+    torch.manual_seed(0)
+    settings = {"size": "tiny", "rollout": 4, "planner": False, "log_std_init": 0.0}
+    agent = make_agent("m3po", venv.single_observation_space, 7, 5, settings)
+    obs, _ = venv.reset(seed=0)
+    action, extras = agent.act(obs_to_torch(obs))
+    raw = extras["raw_action"]
+    assert np.abs(action).max() <= 1.0 and raw.abs().max() > 1.0
+    np.testing.assert_allclose(action, raw.clamp(-1, 1).numpy(), rtol=1e-6)
+    with torch.no_grad():
+        z, e = agent.model.encode(obs_to_torch(obs))
+        mean, log_std = agent.model.policy(z, e)
+    torch.testing.assert_close(extras["logprob"], gaussian_log_prob(raw, mean, log_std))

@@ -8,7 +8,9 @@ trust-region (PPO) policy update, and multi-task learning through task embedding
 Defined by this project (the paper gives no code): the world model of ``world_model.py`` (TD-MPC2-style
 SimNorm latent, two-hot symlog reward / value heads) on the fused state; collection with an MPPI plan
 (``planner.py``, policy prior) with probability ``p_plan`` annealed to 0, otherwise a policy sample; the stored
-log-probability is that of the executed action under the current policy, planner actions included; the bonus
+log-probability is that of the executed action under the current policy, planner actions included (for a policy
+sample, of the sample before it is clamped to the action bounds, as in PPO; the env, the world model and the bonus
+see the clamped action); the bonus
 ``b = |Q_MB - Q_MF|`` with ``Q_MF = r + gamma (1 - d) V(h(s'))`` and ``Q_MB = R(z, a) + gamma (1 - d) V(d(z, a))``,
 divided by a running scale, clipped to [0, b_max] and added with weight beta (annealed to 0) to the reward of
 the policy's advantages only; losses = PPO clipped surrogate on GAE advantages (dual-clipped: with planner
@@ -144,17 +146,19 @@ class M3PO:
         mean, log_std = self.model.policy(z, e)
         use = torch.zeros(len(z), dtype=torch.bool)
         if deterministic:
-            action = mean
+            raw = mean
         else:
-            action = (mean + log_std.exp() * torch.randn_like(mean)).clamp(-1, 1)
+            raw = mean + log_std.exp() * torch.randn_like(mean)
             if self.p_plan > 0:
                 rng = rng or np.random.default_rng()
                 use = torch.as_tensor(rng.random(len(z)) < self.p_plan)
                 if use.any():
-                    action[use] = plan(self.model, z[use], e[use], self.cfg.plan, self.cfg.gamma)
-        logp = gaussian_log_prob(action, mean, log_std)
-        extras = {"logprob": logp, "value": self.model.value(z, e), "latent": z, "planned": use}
-        return action.numpy().astype(np.float64), extras
+                    raw[use] = plan(self.model, z[use], e[use], self.cfg.plan, self.cfg.gamma)
+        # the ratio uses the unclamped sample (as PPO does): the log-probability of a clamped action rewards a
+        # mean beyond the bounds for every negative-advantage sample, and the means ran away to +-1 saturation
+        logp = gaussian_log_prob(raw, mean, log_std)
+        extras = {"raw_action": raw, "logprob": logp, "value": self.model.value(z, e), "latent": z, "planned": use}
+        return raw.clamp(-1, 1).numpy().astype(np.float64), extras
 
     # ---------------------------------------------------------------- learning
     def update(self, ro: Rollout) -> dict[str, float]:
@@ -213,8 +217,8 @@ class M3PO:
         obs = flatten(index(ro.obs, (slice(None), idx)))
         z, e = self.model.encode(obs)
         mean, log_std = self.model.policy(z, e)
-        actions = ro.actions[:, idx].reshape(T * n, -1)
-        logp = gaussian_log_prob(actions, mean, log_std)
+        raw = ro.extras["raw_action"][:, idx].reshape(T * n, -1)
+        logp = gaussian_log_prob(raw, mean, log_std)
         # clamped before exp so a planner action's ratio stays finite (beyond the dual clip it has no gradient)
         ratio = (logp - ro.extras["logprob"][:, idx].reshape(-1)).clamp(max=20.0).exp()
         a = adv.reshape(-1)
