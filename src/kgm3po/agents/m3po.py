@@ -154,8 +154,8 @@ class M3PO:
                 use = torch.as_tensor(rng.random(len(z)) < self.p_plan)
                 if use.any():
                     raw[use] = plan(self.model, z[use], e[use], self.cfg.plan, self.cfg.gamma)
-        # the ratio uses the unclamped sample (as PPO does): the log-probability of a clamped action rewards a
-        # mean beyond the bounds for every negative-advantage sample, and the means ran away to +-1 saturation
+        # the ratio uses the unclamped sample (as PPO does): the Gaussian density at a clamped action is not the
+        # probability of executing it, so its gradient is not the policy gradient of the executed policy
         logp = gaussian_log_prob(raw, mean, log_std)
         extras = {"raw_action": raw, "logprob": logp, "value": self.model.value(z, e), "latent": z, "planned": use}
         return raw.clamp(-1, 1).numpy().astype(np.float64), extras
