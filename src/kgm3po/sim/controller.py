@@ -19,6 +19,11 @@ import numpy as np
 from kgm3po.sim.geometry import axis_angle_to_quat, mat_to_quat, quat_error, quat_mul, quat_to_mat
 from kgm3po.sim.scene import Scene
 
+TRANSLATION, ROTATION, GRIPPER = slice(0, 3), slice(3, 6), 6
+"""Entries of the 7-d action: TCP displacement, TCP rotation, gripper command."""
+MOTION = slice(TRANSLATION.start, ROTATION.stop)
+"""The TCP-motion entries (everything but the gripper's absolute command)."""
+
 
 @dataclass(frozen=True)
 class ControllerConfig:
@@ -97,20 +102,20 @@ class DiffIKController:
         """Move the commanded pose by ``action``, solve IK, write and return ``data.ctrl``."""
         cfg = self.config
         pos = data.site_xpos[self.site]
-        target = self.target_pos + action[:3] * cfg.max_pos_step
+        target = self.target_pos + action[TRANSLATION] * cfg.max_pos_step
         lead = target - pos
         dist = np.linalg.norm(lead)
         if dist > cfg.max_lead:
             target = pos + lead * (cfg.max_lead / dist)
         self.target_pos = np.clip(target, self._ws_low, self._ws_high)
-        rot = action[3:6] * cfg.max_rot_step
+        rot = action[ROTATION] * cfg.max_rot_step
         if np.any(rot):
             quat = quat_mul(axis_angle_to_quat(rot), self.target_quat)
             self.target_quat = self._limit_tilt(quat / np.linalg.norm(quat))
         # Warm start from the previous joint targets: they already solve the previous commanded pose.
         q = self.solve(data.qpos, self.target_pos, self.target_quat, cfg.iterations, q_start=data.ctrl[self.arm_act])
         data.ctrl[self.arm_act] = q
-        grip = (float(action[6]) + 1.0) * 0.5
+        grip = (float(action[GRIPPER]) + 1.0) * 0.5
         data.ctrl[self.grip_act] = self.grip_open + grip * (self.grip_closed - self.grip_open)
         return data.ctrl
 

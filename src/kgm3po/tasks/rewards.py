@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from kgm3po.sim.controller import MOTION
+
 
 @dataclass(frozen=True)
 class RewardContext:
@@ -80,7 +82,7 @@ def action_l2(ctx: RewardContext, params: Mapping[str, float]) -> float:
     The gripper entry is an absolute command (-1 open ... +1 closed), not an effort: penalising its square
     paid the policy to keep the gripper half closed (command 0), too narrow for a 4 cm cube, so no agent
     opened it to grasp (BENCHMARKS.md, session 8)."""
-    arm = ctx.action[:-1]
+    arm = ctx.action[MOTION]
     return float(np.dot(arm, arm))
 
 
