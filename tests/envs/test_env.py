@@ -107,6 +107,7 @@ def test_reward_terms_in_info_sum_to_reward(camera_env):
         "action",
         "joint_motion",
         "collision",
+        "failure",
         "time",
     }
     assert r == pytest.approx(sum(terms.values()))

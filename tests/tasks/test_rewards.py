@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from kgm3po.tasks.rewards import RewardContext, RewardManager, default_terms, holding
+from kgm3po.tasks.rewards import RewardContext, RewardManager, default_terms, failure, holding
 
 
 def _ctx(**cur):
@@ -64,3 +64,12 @@ def test_holding_is_off_in_the_task_and_paid_every_step_a_grasp_lasts():
     assert parts["holding"] == pytest.approx(0.1) and parts["events"] == 0.0  # the level stays, the increment not
     no_grasp = RewardContext(prev={}, cur={}, action=np.zeros(7), q_prev=np.zeros(7), q_cur=np.zeros(7))
     assert holding(no_grasp, {}) == 0.0  # a task without a grasp indicator
+
+
+def test_failure_is_off_in_the_task_and_paid_once_when_weighted():
+    mgr = RewardManager(default_terms({}))
+    assert mgr.terms["failure"].weight == 0.0
+    mgr.set_weight("failure", -10.0)
+    assert mgr.compute(_ctx())[1]["failure"] == 0.0
+    assert mgr.compute(_ctx(failure=1.0))[1]["failure"] == pytest.approx(-10.0)
+    assert failure(RewardContext(prev={}, cur={}, action=np.zeros(7), q_prev=np.zeros(7), q_cur=np.zeros(7)), {}) == 0

@@ -1,8 +1,8 @@
 """Reward terms of the general formula, as named records (function, weight, parameters).
 
     r = a_succ 1[success] + g_Phi (Phi(s') - Phi(s)) + beta . dpsi - l_a |a_arm|^2 - l_j |q' - q|^2
-        - l_c 1[collision] - l_t   (+ w_p proximity(Phi(s')) + w_h 1[grasped(s')], weights 0 in the task,
-        set for training)
+        - l_c 1[collision] - l_t   (+ w_p proximity(Phi(s')) + w_h 1[grasped(s')] + w_f 1[failure(s')],
+        weights 0 in the task, set for training)
 
 Each term is a ``RewardTerm``; its function reads the quantities ``Task.evaluate()`` returned before and
 after the step (plus the action and joint positions). Signed weights live in config, so a task or a
@@ -97,6 +97,16 @@ def collision(ctx: RewardContext, params: Mapping[str, float]) -> float:
     return float(ctx.cur["collision"])
 
 
+def failure(ctx: RewardContext, params: Mapping[str, float]) -> float:
+    """1 on the step the task fails (a cube off the table): the episode ends there.
+
+    Weight 0 in the task. A training reward whose per-step levels are negative (``time`` weighted to cancel
+    ``proximity`` and ``holding``, so that hovering costs and only success ends the cost) would otherwise make
+    failing, which also ends the episode, worth more than trying; weight it at about the discounted cost of
+    the rest of an episode, e.g. ``--reward-weight failure=-10``."""
+    return float(ctx.cur.get("failure", 0.0))
+
+
 def time_penalty(ctx: RewardContext, params: Mapping[str, float]) -> float:
     """A constant 1 per step."""
     return 1.0
@@ -123,6 +133,7 @@ def default_terms(events_beta: Mapping[str, float], success_weight: float = 10.0
         RewardTerm("action", action_l2, -0.01),
         RewardTerm("joint_motion", joint_motion_l2, -0.01),
         RewardTerm("collision", collision, -0.5),
+        RewardTerm("failure", failure, 0.0),
         RewardTerm("time", time_penalty, -0.01),
     ]
 
