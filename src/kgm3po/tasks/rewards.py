@@ -64,9 +64,9 @@ def holding(ctx: RewardContext, params: Mapping[str, float]) -> float:
     cancels out of an informed critic's advantage, and the staged potential does not change when a grasp
     starts (before lifting, ``target_to_goal`` is the full lift height either way). Without a per-step value
     for holding, a grasp is worth nothing until the lift completes. ManiSkill's dense PickCube reward has the
-    same ``is_grasped`` level. Weight 0 in the task and in the trainer's defaults (on pick-cube from exact
-    state it did not make PPO find grasps: BENCHMARKS.md, session 8); ``--reward-weight holding=W`` turns it on.
-    Keep ``(w_proximity + W) / (1 - gamma)`` below the success reward, or holding forever beats lifting.
+    same ``is_grasped`` level. Weight 0 in the task; the trainer weights it like ``proximity``
+    (``kgm3po.train.trainer.training_reward_weights``). Keep ``(w_proximity + W) / (1 - gamma)`` below the
+    success reward, or holding forever beats lifting.
     """
     return float(ctx.cur.get("grasped", 0.0))
 

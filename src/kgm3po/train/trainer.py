@@ -48,11 +48,22 @@ MUST_MATCH = [
     "agent_config",
 ]
 
-TRAINING_REWARD_WEIGHTS: dict[str, float] = {"proximity": 0.05}
-"""Reward-term weights every training env gets unless ``reward_weights`` overrides them: the proximity level
-term (``kgm3po.tasks.rewards.proximity``), without which an agent whose critic sees the scene graph or the
-state gets no dense signal from the potential difference (BENCHMARKS.md, session 6). 0.05 keeps hovering at
-the goal (0.05 / (1 - 0.99) = 5) below the success reward (10)."""
+LEVEL_SHARE = 0.5
+"""What the training envs' dense level terms (``proximity`` and ``holding``, equal weights) are worth together
+when held forever at their maximum, as a fraction of the success reward: each weighs
+``LEVEL_SHARE * success * (1 - gamma) / 2`` for the agent's discount ``gamma``. A level term is what gives an
+agent whose critic reads the state or the scene graph a dense signal (a potential difference cancels out of
+its advantage: BENCHMARKS.md, session 6), and keeping the share below 1 keeps hovering at the goal forever
+(time limits bootstrap) worth less than succeeding. So the weights follow the discount: 0.5 each for PPO's
+0.8 (the weights with which PPO first learned pick-cube, BENCHMARKS.md session 9) and 0.025 each for 0.99."""
+
+
+def training_reward_weights(agent: str, overrides: dict[str, Any], tasks: list[str]) -> dict[str, float]:
+    """The level-term weights every training env gets unless ``reward_weights`` overrides them."""
+    gamma = agent_config(agent, overrides).gamma
+    success = min(t.weight for task in tasks for t in task_class(task)().reward_terms() if t.name == "success")
+    w = round(LEVEL_SHARE * success * (1.0 - gamma) / 2, 6)
+    return {"proximity": w, "holding": w}
 
 
 @dataclass
@@ -80,7 +91,7 @@ class TrainConfig:
     """Env steps between checkpoints."""
     randomisation: str = "default"
     reward_weights: dict[str, float] = field(default_factory=dict)
-    """Training envs' reward-term weight overrides by term name, on top of ``TRAINING_REWARD_WEIGHTS``
+    """Training envs' reward-term weight overrides by term name, on top of ``training_reward_weights``
     (evaluation keeps the task's weights, so normalised scores stay comparable); the run's config.json
     records the merged weights."""
     curriculum: str = "default"
@@ -104,7 +115,8 @@ class TrainConfig:
         if self.task != "all":
             task_class(self.task)
         self.obs = agent_obs(self.agent, self.obs or None)
-        self.reward_weights = {**TRAINING_REWARD_WEIGHTS, **self.reward_weights}
+        levels = training_reward_weights(self.agent, self.agent_config, self.tasks)
+        self.reward_weights = {**levels, **self.reward_weights}
         for task in self.tasks:
             terms = [t.name for t in task_class(task)().reward_terms()]
             unknown = sorted(set(self.reward_weights) - set(terms))
