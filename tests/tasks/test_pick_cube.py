@@ -42,3 +42,34 @@ def test_cube_off_the_table_is_a_failure():
     env.sim.forward()
     _, _, term, trunc, info = env.step(np.zeros(7))
     assert term and not trunc and info["privileged"]["failure"] == 1.0
+
+
+def test_fingertips_pressing_on_the_top_face_are_not_a_grasp():
+    """Both fingers touch the cube from above with the gripper closed: touching, not grasping."""
+    env = make_env("pick-cube", "franka", obs_mode="state", randomisation="none")
+    env.reset(seed=0)
+    sim, task = env.sim, env.task
+    mask = task.cube_geom_masks[task.target]
+    touched = False
+    for _ in range(24):
+        tcp, _ = sim.tcp_pose()
+        above = task.target_pos(sim) + np.array([0.0, 0.0, 0.01])  # TCP 1 cm above the centre: the tips hit the top
+        move = np.clip((above - tcp) / 0.05, -1, 1)
+        env.step(np.r_[move, 0.0, 0.0, 0.0, 1.0])
+        touched |= sim.touching(sim._left, mask) and sim.touching(sim._right, mask)
+        assert not sim.grasping(mask)
+    assert touched  # the test did press on the cube
+
+
+def test_the_experts_side_grasp_is_a_grasp():
+    env = make_env("pick-cube", "franka", obs_mode="state", randomisation="none")
+    env.reset(seed=1)
+    expert = env.task.expert()
+    expert.reset()
+    grasped = []
+    for _ in range(24):
+        _, _, term, trunc, info = env.step(expert.act(env.sim, env.task))
+        grasped.append(env.task.evaluate(env.sim)["grasped"])
+        if term or trunc:
+            break
+    assert info["success"] and any(grasped)

@@ -14,6 +14,9 @@ from kgm3po.sim.controller import ControllerConfig, DiffIKController
 from kgm3po.sim.rendering import Frame, Renderer
 from kgm3po.sim.scene import Scene
 
+GRASP_MAX_NORMAL_COS = 0.5
+"""A finger contact counts for a grasp when |contact normal · approach axis| is at most this (≥ 60° apart)."""
+
 
 class MujocoBackend:
     """Physics, controller and cameras of one scene."""
@@ -102,8 +105,26 @@ class MujocoBackend:
         return self.scene.geom_instance == self.scene.instance_id(instance)
 
     def grasping(self, object_mask: np.ndarray) -> bool:
-        """Both fingers touch the object."""
-        return self.touching(self._left, object_mask) and self.touching(self._right, object_mask)
+        """Both fingers hold the object from the side: each touches it with a contact whose normal is at least
+        60° away from the approach axis (``GRASP_MAX_NORMAL_COS``).
+
+        Touching alone is not a grasp: a policy pressing both fingertips down on a cube's top face touched it
+        with both fingers (contact normals 0–30° from the approach axis, gripper closed to 2 %) and was paid
+        the grasp events and the holding level for it (BENCHMARKS.md, session 9). The expert's grasps touch
+        the sides (normals ~90° from the axis)."""
+        n = self.data.ncon
+        if not n:
+            return False
+        pairs = self._contact_pairs()
+        approach = self.data.site_xmat[self.controller.site].reshape(3, 3)[:, 2]
+        normals = self.data.contact.frame[:n, :3]
+        lateral = np.abs(normals @ approach) <= GRASP_MAX_NORMAL_COS
+        g1, g2 = pairs[:, 0], pairs[:, 1]
+        on_object = object_mask[g1] | object_mask[g2]
+        held = lateral & on_object
+        return bool(
+            np.any(held & (self._left[g1] | self._left[g2])) and np.any(held & (self._right[g1] | self._right[g2]))
+        )
 
     def arm_collision(self) -> bool:
         """The robot touches an obstacle (table, walls, cabinet bodies)."""
