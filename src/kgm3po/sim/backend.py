@@ -92,13 +92,15 @@ class MujocoBackend:
             self._pairs_key = key
         return self._pairs
 
+    def _contacts_between(self, mask_a: np.ndarray, mask_b: np.ndarray) -> np.ndarray:
+        """Per active contact: whether it joins a geom selected by ``mask_a`` and one selected by ``mask_b``."""
+        pairs = self._contact_pairs()
+        g1, g2 = pairs[:, 0], pairs[:, 1]
+        return (mask_a[g1] & mask_b[g2]) | (mask_a[g2] & mask_b[g1])
+
     def touching(self, mask_a: np.ndarray, mask_b: np.ndarray) -> bool:
         """Whether any geom selected by ``mask_a`` is in contact with one selected by ``mask_b``."""
-        pairs = self._contact_pairs()
-        if not len(pairs):
-            return False
-        g1, g2 = pairs[:, 0], pairs[:, 1]
-        return bool(np.any((mask_a[g1] & mask_b[g2]) | (mask_a[g2] & mask_b[g1])))
+        return bool(np.any(self._contacts_between(mask_a, mask_b)))
 
     def geoms_of(self, instance: str) -> np.ndarray:
         """Boolean geom mask of a scene instance."""
@@ -115,15 +117,11 @@ class MujocoBackend:
         n = self.data.ncon
         if not n:
             return False
-        pairs = self._contact_pairs()
         approach = self.data.site_xmat[self.controller.site].reshape(3, 3)[:, 2]
-        normals = self.data.contact.frame[:n, :3]
-        lateral = np.abs(normals @ approach) <= GRASP_MAX_NORMAL_COS
-        g1, g2 = pairs[:, 0], pairs[:, 1]
-        on_object = object_mask[g1] | object_mask[g2]
-        held = lateral & on_object
+        lateral = np.abs(self.data.contact.frame[:n, :3] @ approach) <= GRASP_MAX_NORMAL_COS
         return bool(
-            np.any(held & (self._left[g1] | self._left[g2])) and np.any(held & (self._right[g1] | self._right[g2]))
+            np.any(lateral & self._contacts_between(self._left, object_mask))
+            and np.any(lateral & self._contacts_between(self._right, object_mask))
         )
 
     def arm_collision(self) -> bool:

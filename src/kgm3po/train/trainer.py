@@ -58,9 +58,8 @@ its advantage: BENCHMARKS.md, session 6), and keeping the share below 1 keeps ho
 0.8 (the weights with which PPO first learned pick-cube, BENCHMARKS.md session 9) and 0.025 each for 0.99."""
 
 
-def training_reward_weights(agent: str, overrides: dict[str, Any], tasks: list[str]) -> dict[str, float]:
+def training_reward_weights(gamma: float, tasks: list[str]) -> dict[str, float]:
     """The level-term weights every training env gets unless ``reward_weights`` overrides them."""
-    gamma = agent_config(agent, overrides).gamma
     success = min(t.weight for task in tasks for t in task_class(task)().reward_terms() if t.name == "success")
     w = round(LEVEL_SHARE * success * (1.0 - gamma) / 2, 6)
     return {"proximity": w, "holding": w}
@@ -115,14 +114,13 @@ class TrainConfig:
         if self.task != "all":
             task_class(self.task)
         self.obs = agent_obs(self.agent, self.obs or None)
-        levels = training_reward_weights(self.agent, self.agent_config, self.tasks)
-        self.reward_weights = {**levels, **self.reward_weights}
+        settings = agent_config(self.agent, self.agent_config)  # bad settings fail before a run dir exists
+        self.reward_weights = {**training_reward_weights(settings.gamma, self.tasks), **self.reward_weights}
         for task in self.tasks:
             terms = [t.name for t in task_class(task)().reward_terms()]
             unknown = sorted(set(self.reward_weights) - set(terms))
             if unknown:
                 raise ValueError(f"unknown reward term(s) {', '.join(unknown)} for {task}; terms: {', '.join(terms)}")
-        settings = agent_config(self.agent, self.agent_config)  # bad settings fail before a run dir exists
         actors = getattr(settings, "actors", 0)
         if actors and self.num_envs % actors:
             raise ValueError(f"--num-envs {self.num_envs} must be a multiple of the {actors} IMPALA actors")
