@@ -37,9 +37,9 @@ def test_switches_and_schedules(kg_venv):
     assert "consistency_loss" not in m and m["beta"] == 0.0
     on = make_agent("kg-m3po", space, 7, 5)
     assert on.p_plan == M3POConfig().p_plan_start and on.beta == M3POConfig().beta_start
-    on.progress = 0.25
+    on.progress = M3POConfig().p_plan_fraction / 2
     assert 0 < on.p_plan < M3POConfig().p_plan_start
-    on.progress = 0.9
+    on.progress = min(1.0, 1.5 * max(M3POConfig().p_plan_fraction, M3POConfig().beta_fraction))
     assert on.p_plan == 0.0 and on.beta == 0.0
     with pytest.raises(ValueError, match="unknown kg-m3po setting"):
         make_agent("kg-m3po", space, 7, 5, {"planer": False})

@@ -146,11 +146,11 @@ def test_multi_task_training_evaluates_every_task(tmp_path: Path):
 def test_training_envs_weight_the_level_terms_by_the_agents_discount_unless_overridden():
     from kgm3po.train.trainer import LEVEL_SHARE, TrainConfig
 
-    for agent, gamma in (("ppo", 0.8), ("kg-m3po", 0.99)):
+    for agent, gamma in (("ppo", 0.8), ("kg-m3po", 0.8), ("sac", 0.99)):
         w = TrainConfig(agent=agent).reward_weights
         assert w["proximity"] == w["holding"] == pytest.approx(LEVEL_SHARE * 10 * (1 - gamma) / 2)
         assert (w["proximity"] + w["holding"]) / (1 - gamma) < 10  # hovering forever stays below succeeding
     assert TrainConfig(agent="ppo", agent_config={"gamma": 0.9}).reward_weights["proximity"] == pytest.approx(0.25)
     cfg = TrainConfig(reward_weights={"proximity": 0.0, "collision": -0.05})
-    assert cfg.reward_weights == {"proximity": 0.0, "holding": 0.025, "collision": -0.05}
+    assert cfg.reward_weights == {"proximity": 0.0, "holding": 0.5, "collision": -0.05}
     assert TrainConfig(**{**vars(cfg)}).reward_weights == cfg.reward_weights  # a resumed config is unchanged

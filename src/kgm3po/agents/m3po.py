@@ -41,14 +41,20 @@ from kgm3po.models import EncoderConfig
 
 @dataclass(frozen=True)
 class M3POConfig:
-    """Hyperparameters (PPO defaults from CleanRL / rsl_rl, world-model weights from TD-MPC2)."""
+    """Hyperparameters (PPO part as this project's PPO baseline, world-model weights from TD-MPC2).
+
+    The discount, GAE λ, rollout length and update count are those of ``PPOConfig`` (γ 0.8 and λ 0.9 from
+    ManiSkill3's PPO baseline, 4 epochs × 8 minibatches), not DESIGN §7's GAE(0.99, 0.95): with 24-48-step
+    episodes and 0.99, KG-M3PO scored 0 on pick-cube at every evaluation to 550k env steps, with these
+    settings it reached 0.50 at 250k (BENCHMARKS.md, sessions 9 and 10)."""
 
     size: str = "small"
     """World-model size preset: tiny, small, medium, base."""
-    rollout: int = 32
+    rollout: int = 64
     """Steps per env per update (T)."""
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
+    gamma: float = 0.8
+    """Discount of the returns, the advantages, the bonus and the planner's scores."""
+    gae_lambda: float = 0.9
     clip: float = 0.2
     """PPO ratio clip."""
     dual_clip: float = 3.0
@@ -56,10 +62,10 @@ class M3POConfig:
     2020; 0 switches it off). Planner actions lie in the policy's tails, where a small policy change makes
     the ratio huge; the standard clip leaves ``ratio * A`` unbounded for ``A < 0``, and without this bound
     the surrogate reached 1e5-1e6 and the gradient norm 1e7-1e8 while the planner acted (BENCHMARKS.md)."""
-    epochs: int = 2
-    """Passes over each rollout (2 rather than PPO's usual 4-10: the image encoder's backward pass dominates
-    a 2-core CPU budget)."""
-    minibatches: int = 4
+    epochs: int = 4
+    """Passes over each rollout. At 2 epochs × 4 minibatches (half the update time) state PPO reached 0.52 on
+    pick-cube at 300k against 0.92 with 4 × 8 (BENCHMARKS.md, session 9)."""
+    minibatches: int = 8
     """Minibatches per pass (split by env, so each holds whole sequences)."""
     lr: float = 3e-4
     """Initial learning rate."""
@@ -78,8 +84,9 @@ class M3POConfig:
     """Probability of executing the planner's action at the start ..."""
     p_plan_end: float = 0.0
     """... annealed linearly to this ..."""
-    p_plan_fraction: float = 0.5
-    """... over this fraction of the budget."""
+    p_plan_fraction: float = 0.1
+    """... over this fraction of the budget. Every KG-M3PO success before session 8 came after the planner
+    stopped; with 0.5 the policy lost the first half of the budget to it (BENCHMARKS.md, sessions 7, 8, 10)."""
     plan: PlannerConfig = field(default_factory=PlannerConfig)
     bonus: bool = True
     """Ablation switch: the |Q_MB - Q_MF| exploration bonus."""
@@ -89,7 +96,7 @@ class M3POConfig:
     BENCHMARKS.md learned to climb away from the cubes (eval score 11 at 50k, 0 at 100k env steps, against
     98 with 0.01 and 110 with the bonus off at 51k)."""
     beta_end: float = 0.0
-    beta_fraction: float = 0.5
+    beta_fraction: float = 0.1
     bonus_max: float = 2.0
     world_model_loss: bool = True
     """Ablation switch: consistency and reward losses."""
