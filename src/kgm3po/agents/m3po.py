@@ -46,7 +46,7 @@ class M3POConfig:
     The discount, GAE λ, rollout length and update count are those of ``PPOConfig`` (γ 0.8 and λ 0.9 from
     ManiSkill3's PPO baseline, 4 epochs × 8 minibatches), not DESIGN §7's GAE(0.99, 0.95): with 24-48-step
     episodes and 0.99, KG-M3PO scored 0 on pick-cube at every evaluation to 550k env steps, with these
-    settings it reached 0.50 at 250k (BENCHMARKS.md, sessions 9 and 10)."""
+    settings it reached 0.85 at 300k (0.86 over 50 episodes at 350k; BENCHMARKS.md, sessions 9 and 10)."""
 
     size: str = "small"
     """World-model size preset: tiny, small, medium, base."""
