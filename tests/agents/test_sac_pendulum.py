@@ -43,31 +43,35 @@ def test_sac_solves_pendulum():
     torch.manual_seed(0)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # small MLP batches: more threads only spin against the other processes
-    envs = gym.vector.SyncVectorEnv(
-        [lambda: gym.make("Pendulum-v1") for _ in range(N)], autoreset_mode=gym.vector.AutoresetMode.SAME_STEP
-    )
-    agent = make_agent("sac", SPACE, 1, 1, {"utd": 1.0, "learning_starts": 1000, "rollout": T})
-    rng = np.random.default_rng(0)
-    state, _ = envs.reset(seed=0)
-    running, returns = np.zeros(N), []
-    for _ in range(10_240 // (N * T)):
-        ro = Rollout(T, as_obs(state), 1)
-        for _ in range(T):
-            obs = as_obs(state)
-            action, extras = agent.act(obs, rng=rng)
-            state, reward, terminated, truncated, info = envs.step(2.0 * action)  # torque range ±2
-            running += reward
-            done = terminated | truncated
-            final = None
-            if done.any():
-                final = [
-                    {k: v[0] for k, v in as_obs(info["final_obs"][i][None]).items()} if done[i] else None
-                    for i in range(N)
-                ]
-                returns += list(running[done])
-                running[done] = 0.0
-            ro.add(obs, action, extras, reward, terminated, truncated, as_obs(state), final, done if final else None)
-        agent.update(ro)
-    envs.close()
-    torch.set_num_threads(threads)
+    try:
+        envs = gym.vector.SyncVectorEnv(
+            [lambda: gym.make("Pendulum-v1") for _ in range(N)], autoreset_mode=gym.vector.AutoresetMode.SAME_STEP
+        )
+        agent = make_agent("sac", SPACE, 1, 1, {"utd": 1.0, "learning_starts": 1000, "rollout": T})
+        rng = np.random.default_rng(0)
+        state, _ = envs.reset(seed=0)
+        running, returns = np.zeros(N), []
+        for _ in range(10_240 // (N * T)):
+            ro = Rollout(T, as_obs(state), 1)
+            for _ in range(T):
+                obs = as_obs(state)
+                action, extras = agent.act(obs, rng=rng)
+                state, reward, terminated, truncated, info = envs.step(2.0 * action)  # torque range ±2
+                running += reward
+                done = terminated | truncated
+                final = None
+                if done.any():
+                    final = [
+                        {k: v[0] for k, v in as_obs(info["final_obs"][i][None]).items()} if done[i] else None
+                        for i in range(N)
+                    ]
+                    returns += list(running[done])
+                    running[done] = 0.0
+                ro.add(
+                    obs, action, extras, reward, terminated, truncated, as_obs(state), final, done if final else None
+                )
+            agent.update(ro)
+        envs.close()
+    finally:
+        torch.set_num_threads(threads)
     assert np.mean(returns[-16:]) > -400, returns[-16:]
