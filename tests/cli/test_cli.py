@@ -101,6 +101,7 @@ def test_bench_env_with_the_graph_reports_its_share():
     kg = d["kg"]
     assert d["obs"] == "camera+kg" and kg["kg_step_ms"] > 0 and "kg_overhead_pct" in kg
     assert {"depth_and_mask_pass_ms", "update_ms", "reset_build_ms"} <= set(kg["split_ms_per_step"])
+    assert 0 < kg["render_floor_ms_per_step"] < kg["kg_step_ms"]
 
 
 @pytest.mark.parametrize(

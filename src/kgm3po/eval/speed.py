@@ -11,6 +11,7 @@ import numpy as np
 from kgm3po.envs.registry import make_env
 from kgm3po.envs.vector import make_vector_env
 from kgm3po.sim.gl import select_gl_backend
+from kgm3po.sim.scene import SCAN_CAMERAS
 
 
 def step_breakdown(
@@ -52,7 +53,8 @@ def step_breakdown(
 
 def kg_breakdown(task: str, robot: str, steps: int = 600, seed: int = 0, **env_kwargs) -> dict:
     """What the scene graph adds to an env step, one env in-process: camera-only vs camera+kg step time on
-    the same actions (resets included), and the split of the difference."""
+    the same actions (resets included), the split of the difference, and the render floor: the wrist's depth +
+    mask pass and the scan views at reset, the part of the graph's cost that no CPU-side speed-up removes."""
     envs = {m: make_env(task, robot, obs_mode=m, **env_kwargs) for m in ("camera", "camera+kg")}
     actions = np.random.default_rng(seed).uniform(-1, 1, (steps, 7))
     step_ms = {}
@@ -77,9 +79,19 @@ def kg_breakdown(task: str, robot: str, steps: int = 600, seed: int = 0, **env_k
         return 5.0 * (time.perf_counter() - t0)
 
     plain, full = render_ms(), render_ms(depth=True, segmentation="objects")
+    scans = [sim.model.camera(c).id for c in SCAN_CAMERAS]
+    t0 = time.perf_counter()
+    for _ in range(50):
+        for c in scans:
+            sim.render(c, rgb=False, depth=True, segmentation="objects")
+    scan_ms = 1e3 * (time.perf_counter() - t0) / 50
+    horizon = env.unwrapped.horizon
     for e in envs.values():
         e.close()
     cam_ms, kg_ms = step_ms["camera"], step_ms["camera+kg"]
+    # the rendering the graph cannot do without: the wrist's depth + mask pass every step, the scan views once
+    # per episode (spread over a full-length episode); what the target leaves for all the CPU-side graph work
+    gl_floor = (full - plain) + scan_ms / horizon
     split = {
         "depth_and_mask_pass_ms": full - plain,
         "update_ms": 1e3 * t["update_s"] / steps,
@@ -93,6 +105,9 @@ def kg_breakdown(task: str, robot: str, steps: int = 600, seed: int = 0, **env_k
         "kg_step_ms": round(kg_ms, 4),
         "kg_overhead_pct": round(100.0 * (kg_ms / cam_ms - 1.0), 1),
         "split_ms_per_step": {k: round(v, 4) for k, v in split.items()},
+        "scan_views_ms_per_reset": round(scan_ms, 4),
+        "render_floor_ms_per_step": round(gl_floor, 4),
+        "render_floor_pct": round(100.0 * gl_floor / cam_ms, 1),
     }
 
 
