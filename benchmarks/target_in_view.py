@@ -4,9 +4,10 @@
 
 Replays the run's newest checkpoint with the deterministic policy on the evaluation seeds of its (first) task
 and renders the wrist camera's instance mask before every action: the target counts as seen from the first
-step with at least 4 of its pixels in view (the perception's ``min_pixels``). Prints success, the share of
-episodes in which the target came into view, the median step it did, and the mean length of successful
-episodes. On the PO tasks this tells how much of the episode the occluder actually hides for a given policy.
+step with at least ``min_pixels`` (4) of its pixels in view, as the perception counts an object seen. Prints
+success, the share of episodes in which the target came into view, the median step it did, and the mean
+length of successful episodes. On the PO tasks this tells how much of the episode the occluder actually
+hides for a given policy.
 """
 
 from __future__ import annotations
@@ -19,11 +20,12 @@ import numpy as np
 import torch
 
 from kgm3po.envs.registry import make_env
+from kgm3po.knowledge.perception import PerceptionConfig
 from kgm3po.models import obs_to_torch
 from kgm3po.train.evaluate import EVAL_SEED
 from kgm3po.train.trainer import load_run
 
-MIN_PIXELS = 4
+MIN_PIXELS = PerceptionConfig().min_pixels
 
 
 def first_seen(run: Path, episodes: int) -> dict:

@@ -72,28 +72,26 @@ def kg_breakdown(task: str, robot: str, steps: int = 600, seed: int = 0, **env_k
     t = env.kg.timing
     sim, cam = env.sim, env.sim.model.camera("wrist").id
 
-    def render_ms(**kw) -> float:
+    def render_ms(cams: list[int], repeats: int = 200, **kw) -> float:
+        """Milliseconds to render all of ``cams`` once (mean over ``repeats``)."""
         t0 = time.perf_counter()
-        for _ in range(200):
-            sim.render(cam, **kw)
-        return 5.0 * (time.perf_counter() - t0)
+        for _ in range(repeats):
+            for c in cams:
+                sim.render(c, **kw)
+        return 1e3 * (time.perf_counter() - t0) / repeats
 
-    plain, full = render_ms(), render_ms(depth=True, segmentation="objects")
+    mask_pass = render_ms([cam], depth=True, segmentation="objects") - render_ms([cam])
     scans = [sim.model.camera(c).id for c in SCAN_CAMERAS]
-    t0 = time.perf_counter()
-    for _ in range(50):
-        for c in scans:
-            sim.render(c, rgb=False, depth=True, segmentation="objects")
-    scan_ms = 1e3 * (time.perf_counter() - t0) / 50
+    scan_ms = render_ms(scans, 50, rgb=False, depth=True, segmentation="objects")
     horizon = env.unwrapped.horizon
     for e in envs.values():
         e.close()
     cam_ms, kg_ms = step_ms["camera"], step_ms["camera+kg"]
     # the rendering the graph cannot do without: the wrist's depth + mask pass every step, the scan views once
     # per episode (spread over a full-length episode); what the target leaves for all the CPU-side graph work
-    gl_floor = (full - plain) + scan_ms / horizon
+    gl_floor = mask_pass + scan_ms / horizon
     split = {
-        "depth_and_mask_pass_ms": full - plain,
+        "depth_and_mask_pass_ms": mask_pass,
         "update_ms": 1e3 * t["update_s"] / steps,
         "refresh_and_tensors_ms": 1e3 * t["refresh_s"] / steps,
         "reset_build_ms_per_step": 1e3 * t["reset_s"] / steps,
