@@ -73,3 +73,47 @@ def test_nested_observations_are_copied_out_of_shared_memory():
         np.testing.assert_array_equal(first["graph"]["nodes"], kept)
     finally:
         venv.close()
+
+
+class _FlakyReset:
+    """A pick-cube env whose reset raises on its 2nd and 3rd calls (like a layout that could not be placed)."""
+
+    def __init__(self) -> None:
+        from kgm3po.envs.registry import make_env
+
+        self.env = make_env("pick-cube", "franka", obs_mode="state")
+        self.calls = 0
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def reset(self, seed=None, options=None):
+        self.calls += 1
+        if self.calls in (2, 3):
+            self.env.reset(seed=seed, options=options)  # consume the draw, as a failing layout would
+            raise RuntimeError("could not place the objects")
+        return self.env.reset(seed=seed, options=options)
+
+
+def _flaky_run(caplog) -> tuple[int, list]:
+    from kgm3po.envs.vector import BatchedVectorEnv
+
+    venv = BatchedVectorEnv([_FlakyReset], num_workers=0)
+    venv.reset(seed=3)
+    failures, trace = 0, []
+    with caplog.at_level("WARNING", logger="kgm3po.envs.vector"):
+        for _ in range(60):  # horizon 24: the autoreset after the first episode fails twice, then succeeds
+            obs, *_, info = venv.step(np.zeros((1, 7)))
+            failures += int(np.sum(info.get("reset_failures", 0)))
+            trace.append(obs["state"].copy())
+    venv.close()
+    return failures, trace
+
+
+def test_a_failing_reset_is_retried_counted_and_logged(caplog):
+    failures, trace = _flaky_run(caplog)
+    assert failures == 2
+    assert sum("reset failed" in r.message for r in caplog.records) == 2
+    again, trace2 = _flaky_run(caplog)
+    assert again == 2
+    np.testing.assert_array_equal(np.array(trace), np.array(trace2))  # the fresh draws are fixed by the seed

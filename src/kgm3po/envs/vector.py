@@ -10,14 +10,17 @@ the first one of the next episode, and ``infos["final_obs"]`` / ``infos["final_i
 ``infos["_final_obs"]``) hold the last observation and info of the finished one. ``reset(seed=s)``
 seeds env i with ``s + i``; later episodes continue each env's own generator, so a seed fixes the whole
 batch of trajectories bit for bit, whatever the number of workers. An error raised by an env (a bad
-action) is re-raised here with its type and message; reset before stepping on. A worker that dies is
-reported as a ``RuntimeError``.
+action) is re-raised here with its type and message; reset before stepping on. A reset that raises is
+retried with a fresh seed drawn from the env's own generator (so still fixed by the first seed), logged,
+and counted in ``infos["reset_failures"]``; only ``MAX_RESET_RETRIES`` failures in a row are re-raised.
+A worker that dies is reported as a ``RuntimeError``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import itertools
+import logging
 import multiprocessing as mp
 import os
 import traceback
@@ -36,6 +39,26 @@ from gymnasium.vector.utils import (
 )
 
 EnvFn = Callable[[], gym.Env]
+MAX_RESET_RETRIES = 5
+"""Failed resets of one env in a row that are retried before the error is re-raised."""
+_LOG = logging.getLogger(__name__)
+
+
+def reset_with_retries(env: gym.Env, seed: int | None, options: dict | None, index: int) -> tuple[Any, dict]:
+    """``env.reset``, retried with a fresh seed from the env's generator when it raises; the info counts the
+    failures as ``reset_failures``."""
+    failures = 0
+    while True:
+        try:
+            obs, info = env.reset(seed=seed, options=options)
+        except Exception as exc:
+            failures += 1
+            if failures > MAX_RESET_RETRIES:
+                raise
+            seed = int(env.unwrapped.np_random.integers(2**31 - 1))
+            _LOG.warning("env %d: reset failed (%s: %s); retrying with seed %d", index, type(exc).__name__, exc, seed)
+            continue
+        return obs, (dict(info, reset_failures=failures) if failures else info)
 
 
 class _EnvGroup:
@@ -51,7 +74,7 @@ class _EnvGroup:
     def reset(self, seeds: list[int | None], options: dict | None) -> list[dict]:
         infos = []
         for i, (env, seed) in enumerate(zip(self.envs, seeds, strict=True)):
-            obs, info = env.reset(seed=seed, options=options)
+            obs, info = reset_with_retries(env, seed, options, self.offset + i)
             self._write(i, obs)
             infos.append(info)
         return infos
@@ -64,7 +87,7 @@ class _EnvGroup:
             obs, rew[i], term[i], trunc[i], info = env.step(actions[i])
             if term[i] or trunc[i]:
                 final_obs, final_info = obs, info
-                obs, info = env.reset()
+                obs, info = reset_with_retries(env, None, None, self.offset + i)
                 info = dict(info, final_obs=final_obs, final_info=final_info)
             self._write(i, obs)
             infos.append(info)

@@ -19,6 +19,7 @@ from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.geometry import yaw_quat
 from kgm3po.sim.scene import DOWN_QUAT, SceneBuilder
 from kgm3po.tasks.events import EventTerm, preset_terms
+from kgm3po.tasks.layout import LayoutRegion
 from kgm3po.tasks.rewards import RewardTerm
 from kgm3po.tasks.skills import Skill
 
@@ -133,8 +134,15 @@ class Task(ABC):
     def build(self, builder: SceneBuilder) -> None:
         """Add this task's objects to the scene."""
 
-    def bind(self, sim: MujocoBackend) -> None:  # noqa: B027 - optional hook
-        """Called once the scene is compiled; cache ids here (tasks get ``sim`` in every call, never keep it)."""
+    def bind(self, sim: MujocoBackend) -> None:
+        """Called once the scene is compiled; cache ids here (tasks get ``sim`` in every call, never keep it).
+        Subclasses call ``super().bind(sim)``: it checks that every layout region can hold its objects."""
+        for region in self.layout_regions():
+            region.check(self.task_id)
+
+    def layout_regions(self) -> list[LayoutRegion]:
+        """The regions ``reset`` lays objects out in, at their tightest (checked once, when the env is built)."""
+        return []
 
     @abstractmethod
     def default_reward_terms(self) -> list[RewardTerm]: ...
@@ -202,26 +210,3 @@ class Task(ABC):
     @staticmethod
     def set_rgba(sim: MujocoBackend, geom_name: str, rgba: tuple[float, ...]) -> None:
         sim.model.geom_rgba[mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, geom_name)] = rgba
-
-
-def sample_layout(
-    rng: np.random.Generator,
-    radii: list[float],
-    low: np.ndarray,
-    high: np.ndarray,
-    forbid: tuple[np.ndarray, np.ndarray] | None = None,
-    tries: int = 5000,
-) -> np.ndarray:
-    """xy centres for objects of the given footprint radii, uniform in [low, high], no two closer than the sum
-    of their radii. With ``forbid = (lo, hi)``, the first object lands outside that box (held-out layouts)."""
-    points: list[np.ndarray] = []
-    for _ in range(tries):
-        i = len(points)
-        p = rng.uniform(low, high)
-        if i == 0 and forbid is not None and np.all(p >= forbid[0]) and np.all(p <= forbid[1]):
-            continue
-        if all(np.linalg.norm(p - q) >= radii[i] + radii[j] for j, q in enumerate(points)):
-            points.append(p)
-            if len(points) == len(radii):
-                return np.array(points)
-    raise RuntimeError(f"could not place {len(radii)} objects (radii {radii}) in {low}..{high}")

@@ -9,7 +9,8 @@ import numpy as np
 
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.scene import TABLE_CENTRE, TABLE_HALF, SceneBuilder
-from kgm3po.tasks.base import OBJECT_INFO, ObjectInfo, Task, TaskConfig, sample_layout
+from kgm3po.tasks.base import OBJECT_INFO, ObjectInfo, Task, TaskConfig
+from kgm3po.tasks.layout import LayoutRegion
 from kgm3po.tasks.palette import ALL_COLOURS, NOVEL_COLOURS, TRAIN_COLOURS
 
 
@@ -113,11 +114,11 @@ class CubeTask(Task):
         labels = {n: ObjectInfo(f"{c} cube", cube) for n, c in zip(self.cube_names, self.colours, strict=True)}
         return {n: labels.get(n) or OBJECT_INFO[n] for n in sim.scene.instances if n != "robot"}
 
-    def default_layout(self, rng: np.random.Generator, extra_radii: list[float]) -> np.ndarray:
+    def cube_region(self, extra_radii: list[float], name: str = "cubes") -> LayoutRegion:
         """Target first, then the other cubes, then objects of ``extra_radii``, in the split's region."""
         low, high, forbid = self.config.region()
         r = self.config.cube_clearance
-        return sample_layout(rng, [r] * self.num_cubes + extra_radii, low, high, forbid)
+        return LayoutRegion.of(name, [r] * self.num_cubes + extra_radii, low, high, forbid)
 
     # ---------------------------------------------------------------- state
     @property

@@ -19,6 +19,7 @@ import numpy as np
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.tasks.base import Expert, ScriptedExpert
 from kgm3po.tasks.cubes import CubeTask
+from kgm3po.tasks.layout import LayoutRegion
 from kgm3po.tasks.rewards import RewardTerm, default_terms
 from kgm3po.tasks.skills import CLOSED, Offset, body_yaw, grasp
 
@@ -33,8 +34,11 @@ class PickCube(CubeTask):
     def default_reward_terms(self) -> list[RewardTerm]:
         return default_terms({"grasped": 1.0, "lifted": 1.0})
 
+    def layout_regions(self) -> list[LayoutRegion]:
+        return [self.cube_region([])]
+
     def reset(self, sim: MujocoBackend, rng: np.random.Generator) -> None:
-        xy = self.default_layout(rng, [])
+        xy = self.cube_region([]).sample(rng)
         self.place_cubes(sim, rng, xy[0], xy[1:])
 
     def evaluate(self, sim: MujocoBackend) -> dict[str, float]:

@@ -22,6 +22,7 @@ from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.scene import SceneBuilder
 from kgm3po.tasks.base import Expert, ScriptedExpert
 from kgm3po.tasks.cubes import CubeTask, CubeTaskConfig
+from kgm3po.tasks.layout import LayoutRegion
 from kgm3po.tasks.objects import BinSpec, add_bin, set_fixture_pose
 from kgm3po.tasks.rewards import RewardTerm, default_terms
 from kgm3po.tasks.skills import CLOSED, Offset, body_yaw, grasp, place
@@ -96,8 +97,12 @@ class PickPlace(BinMixin, CubeTask):
     def default_reward_terms(self) -> list[RewardTerm]:
         return default_terms({"grasped": 1.0, "over_bin": 1.0})
 
+    def layout_regions(self) -> list[LayoutRegion]:
+        return [self.cube_region([self.bin_spec.radius + 0.01], "cubes and bin")]
+
     def reset(self, sim: MujocoBackend, rng: np.random.Generator) -> None:
-        xy = self.default_layout(rng, [self.bin_spec.radius + 0.01])
+        (region,) = self.layout_regions()
+        xy = region.sample(rng)
         self.place_cubes(sim, rng, xy[0], xy[1:-1])
         self.place_bin(sim, xy[-1])
 

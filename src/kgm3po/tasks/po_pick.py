@@ -22,8 +22,9 @@ import numpy as np
 
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.scene import SceneBuilder
-from kgm3po.tasks.base import Expert, ScriptedExpert, sample_layout
+from kgm3po.tasks.base import Expert, ScriptedExpert
 from kgm3po.tasks.cubes import CubeTaskConfig
+from kgm3po.tasks.layout import LayoutRegion
 from kgm3po.tasks.objects import add_wall, set_fixture_pose
 from kgm3po.tasks.pick_cube import PickCube
 from kgm3po.tasks.skills import CLOSED, Offset, body_yaw, grasp
@@ -62,6 +63,19 @@ class POPick(PickCube):
         super().bind(sim)
         self.wall_body = sim.model.body("wall").id
 
+    def front_region(self, wall_x: float) -> LayoutRegion:
+        """Where the distractors go: the split's region in front of a wall at ``wall_x``."""
+        cfg = self.config
+        low, high, _ = cfg.region()
+        front_high = np.array([wall_x - cfg.wall_half[0] - cfg.cube_clearance - 0.01, high[1]])
+        return LayoutRegion.of(
+            "distractors in front of the wall", [cfg.cube_clearance] * (self.num_cubes - 1), low, front_high
+        )
+
+    def layout_regions(self) -> list[LayoutRegion]:
+        wall_x = self.config.novel_wall_x if self.config.split == "novel" else self.config.wall_x
+        return [self.front_region(min(wall_x))]
+
     def reset(self, sim: MujocoBackend, rng: np.random.Generator) -> None:
         cfg = self.config
         novel = cfg.split == "novel"
@@ -70,9 +84,7 @@ class POPick(PickCube):
         set_fixture_pose(sim, self.wall_body, np.array([wx, wy, cfg.wall_half[2]]))
         ty = rng.uniform(0.14, 0.2) * rng.choice([-1.0, 1.0]) if novel else rng.uniform(-0.14, 0.14)
         target = np.array([wx + rng.uniform(*cfg.behind), ty])
-        low, high, _ = cfg.region()
-        front_high = np.array([wx - cfg.wall_half[0] - cfg.cube_clearance - 0.01, high[1]])
-        others = sample_layout(rng, [cfg.cube_clearance] * (self.num_cubes - 1), low, front_high)
+        others = self.front_region(wx).sample(rng)
         # the target's yaw stays within +-22.5 deg so the hand, long across the fingers, clears the wall
         self.place_cubes(sim, rng, target, others, target_yaw=np.pi / 8)
 

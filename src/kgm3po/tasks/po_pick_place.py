@@ -22,8 +22,9 @@ import numpy as np
 
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.scene import SceneBuilder
-from kgm3po.tasks.base import Expert, ScriptedExpert, sample_layout
+from kgm3po.tasks.base import Expert, ScriptedExpert
 from kgm3po.tasks.cubes import CubeTask, off_table
+from kgm3po.tasks.layout import LayoutRegion
 from kgm3po.tasks.objects import CoverSpec, add_cover
 from kgm3po.tasks.pick_place import BinMixin, PickPlaceConfig
 from kgm3po.tasks.rewards import RewardTerm, default_terms
@@ -69,12 +70,21 @@ class POPickPlace(BinMixin, CubeTask):
     def default_reward_terms(self) -> list[RewardTerm]:
         return default_terms({"cover_grasped": 0.5, "cleared": 1.0, "grasped": 1.0, "over_bin": 1.0})
 
-    def reset(self, sim: MujocoBackend, rng: np.random.Generator) -> None:
+    def layout_regions(self) -> list[LayoutRegion]:
         cover_r = self.cover_spec.bottom_radius + 0.01
         low, high, forbid = self.config.region()
         # target (under the cover), distractor, bin, free spot for the cover
         radii = [cover_r, self.config.cube_clearance, self.bin_spec.radius + 0.01, cover_r + 0.03]
-        xy = sample_layout(rng, radii, low - np.array([0.02, 0.05]), high + np.array([0.04, 0.05]), forbid)
+        pad_low, pad_high = np.array([0.02, 0.05]), np.array([0.04, 0.05])
+        return [
+            LayoutRegion.of(
+                "covered target, distractor, bin, cover spot", radii, low - pad_low, high + pad_high, forbid
+            )
+        ]
+
+    def reset(self, sim: MujocoBackend, rng: np.random.Generator) -> None:
+        (region,) = self.layout_regions()
+        xy = region.sample(rng)
         self.place_cubes(sim, rng, xy[0], xy[1:2])
         self.place_bin(sim, xy[2])
         self.cover_start = np.array([xy[0][0], xy[0][1], 0.0])

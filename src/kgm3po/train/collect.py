@@ -59,6 +59,8 @@ class RolloutStepper:
         """Per-term sums of the episodes finished in the latest ``run`` (what the reward was made of)."""
         self.ro: Rollout | None = None
         self.act_s = 0.0
+        self.reset_failures = 0
+        """Resets that raised and were retried with a fresh draw (``BatchedVectorEnv``), since the start."""
 
     def run(self, agent: Any, T: int, rng: np.random.Generator) -> tuple[Rollout, list[Episode]]:
         if self.ro is None or self.ro.T != T:
@@ -75,6 +77,8 @@ class RolloutStepper:
             self.ep_return += reward
             done = term | trunc
             self._add_terms(info, done)
+            if "reset_failures" in info:
+                self.reset_failures += int(np.sum(info["reset_failures"]))
             for i in np.flatnonzero(done):
                 episodes.append((float(self.ep_return[i]), float(info["final_info"]["success"][i])))
                 self.ep_return[i] = 0.0
@@ -112,6 +116,10 @@ class VectorCollector:
     @property
     def term_sums(self) -> list[dict[str, float]]:
         return self.stepper.term_sums
+
+    @property
+    def reset_failures(self) -> int:
+        return self.stepper.reset_failures
 
     def collect(self, agent: Any, rng: np.random.Generator) -> tuple[Rollout, list[Episode]]:
         return self.stepper.run(agent, agent.cfg.rollout, rng)

@@ -61,14 +61,15 @@ class _Actor:
 
     def unroll(
         self, policy_state: dict[str, Any], step: int
-    ) -> tuple[Rollout, list[Episode], float, list[dict[str, float]]]:
+    ) -> tuple[Rollout, list[Episode], float, list[dict[str, float]], int]:
         """One unroll of ``rollout`` steps with the given weights, the envs' curriculum at the trainer's env-step
-        count ``step``: (rollout, finished episodes, seconds acting, each finished episode's reward-term sums)."""
+        count ``step``: (rollout, finished episodes, seconds acting, each finished episode's reward-term sums,
+        failed resets so far)."""
         self.agent.load_policy_state(policy_state)
         self.venv.call("set_progress", step)
         before = self.stepper.act_s
         ro, episodes = self.stepper.run(self.agent, self.agent.cfg.rollout, self.rng)
-        return ro, episodes, self.stepper.act_s - before, self.stepper.term_sums
+        return ro, episodes, self.stepper.act_s - before, self.stepper.term_sums, self.stepper.reset_failures
 
 
 def _one_line(exc: BaseException) -> str:
@@ -97,6 +98,7 @@ class RayCollector:
         self._pending: dict[Any, int] = {}
         self._act_s = 0.0
         self.term_sums: list[dict[str, float]] = []
+        self._reset_failures: dict[int, int] = {}
         """Reward-term sums of the episodes the last ``collect`` returned, in the same order."""
         self._step = 0
         self._closed = False
@@ -130,6 +132,11 @@ class RayCollector:
         """Seconds the actors spent in ``agent.act``, summed over the actors' finished unrolls."""
         return self._act_s
 
+    @property
+    def reset_failures(self) -> int:
+        """Failed (and retried) env resets in all actors, as of each actor's latest unroll."""
+        return sum(self._reset_failures.values())
+
     def set_progress(self, step: int) -> None:
         """The trainer's env-step count, for the curriculum of the envs of the unrolls launched from now on."""
         self._step = step
@@ -148,7 +155,7 @@ class RayCollector:
         if not self._pending:
             self._launch(agent, list(range(self.actors_n)), self._step)
         ready, _ = ray.wait(list(self._pending), num_returns=self.batch)
-        results: dict[int, tuple[Rollout, list[Episode], float, list[dict[str, float]]]] = {}
+        results: dict[int, tuple[Rollout, list[Episode], float, list[dict[str, float]], int]] = {}
         for ref in ready:
             i = self._pending.pop(ref)
             try:
@@ -161,6 +168,7 @@ class RayCollector:
         self._launch(agent, order, self._step + ro.T * ro.N)  # they run while the trainer counts and updates
         self._act_s += sum(results[i][2] for i in order)
         self.term_sums = [t for i in order for t in results[i][3]]
+        self._reset_failures.update({i: results[i][4] for i in order})
         return ro, [ep for i in order for ep in results[i][1]]
 
     def close(self) -> None:

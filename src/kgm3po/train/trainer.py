@@ -221,6 +221,7 @@ def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) ->
                 update_s=timing["update_s"],
                 recent_success=float(np.mean(recent_success)) if recent_success else 0.0,
                 recent_return=float(np.mean(recent_return)) if recent_return else 0.0,
+                reset_failures=collector.reset_failures,
             )
             if recent_terms:  # per-term episode sums of the training reward (Isaac Lab's Episode_Reward/<term>)
                 for name in recent_terms[-1]:
@@ -250,6 +251,7 @@ def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) ->
             "act_and_plan_s": round(timing["act_s"], 2),
             "update_s": round(timing["update_s"], 2),
             "steps_per_s": round((step - step_start) / max(timing["collect_s"] + timing["update_s"], 1e-9), 1),
+            "reset_failures": collector.reset_failures,
         }
         write_json(run_dir / "eval.json", summary)
         # saved after the final evaluation: a run killed during it resumes from the previous checkpoint
