@@ -1,12 +1,19 @@
-"""Resident memory of the vector env's workers over a run (DESIGN §10: flat RSS, no growth).
+"""Resident memory of the vector env's workers over a long random-action run (target: flat RSS, no growth).
 
 python benchmarks/bench_memory.py [--task pick-place] [--obs camera+kg] [--envs 16] [--rounds 8] [--steps 250]
+
+Prints one line per round and writes the rounds, the failed (retried) resets and the machine to
+``benchmarks/results/memory-<task>-<obs>-<time>.json``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import platform
+import time
+from pathlib import Path
 
 import numpy as np
 
@@ -34,15 +41,34 @@ def main() -> None:
     venv.reset(seed=0)
     rng = np.random.default_rng(0)
     pids = [proc.pid for proc in venv._procs]
+    rounds, failures, t0 = [], 0, time.perf_counter()
     for k in range(args.rounds):
         for _ in range(args.steps):
-            venv.step(rng.uniform(-1, 1, (args.envs, 7)))
+            *_, info = venv.step(rng.uniform(-1, 1, (args.envs, 7)))
+            failures += int(np.sum(info.get("reset_failures", 0)))
         workers = [rss_mib(pid) for pid in pids]
+        steps = (k + 1) * args.steps * args.envs
+        rounds.append({"env_steps": steps, "worker_rss_mib": workers, "main_rss_mib": rss_mib(os.getpid())})
         print(
-            f"{(k + 1) * args.steps * args.envs:7d} env-steps  worker RSS MiB {workers}  main {rss_mib(os.getpid())}",
+            f"{steps:7d} env-steps  worker RSS MiB {workers}  main {rounds[-1]['main_rss_mib']}  "
+            f"failed resets {failures}",
             flush=True,
         )
     venv.close()
+    out = (
+        Path(__file__).parent
+        / "results"
+        / f"memory-{args.task}-{args.obs.replace('+', '-')}-{time.strftime('%Y%m%d-%H%M%S')}.json"
+    )
+    record = {
+        "command": "python benchmarks/bench_memory.py " + " ".join(f"--{k} {v}" for k, v in vars(args).items()),
+        "machine": f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores".strip(),
+        "wall_s": round(time.perf_counter() - t0, 1),
+        "failed_resets": failures,
+        "rounds": rounds,
+    }
+    out.write_text(json.dumps(record, indent=1))
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

@@ -232,8 +232,11 @@ class Renderer:
             self._gl.free()
 
     def __del__(self) -> None:
-        with contextlib.suppress(Exception):  # interpreter shutdown: GL may already be gone
+        # no module globals here: at interpreter teardown they may already be None (``contextlib`` was)
+        try:  # noqa: SIM105
             self.close()
+        except Exception:
+            pass
 
 
 @atexit.register
