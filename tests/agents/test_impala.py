@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from kgm3po.agents import make_agent
-from kgm3po.agents.actor_critic import gae
 from kgm3po.agents.common import gaussian_log_prob
-from kgm3po.agents.impala import IMPALAConfig, vtrace
+from kgm3po.agents.impala import IMPALAConfig
+from kgm3po.agents.returns import gae, vtrace
 from kgm3po.agents.rollout import concat
 from kgm3po.models import obs_to_torch
 from kgm3po.train.collect import RolloutStepper

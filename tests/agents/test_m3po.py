@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from kgm3po.agents import make_agent
-from kgm3po.agents.actor_critic import gae
 from kgm3po.agents.common import TwoHot, gaussian_log_prob
 from kgm3po.agents.m3po import M3POConfig
 from kgm3po.agents.planner import PlannerConfig, plan
+from kgm3po.agents.returns import gae
 from kgm3po.models import obs_to_torch
 from tests.agents.helpers import collect, gradient_reach
 

@@ -9,13 +9,13 @@ the budget, set by the trainer for schedules), ``act(obs, deterministic, rng) ->
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 
-OBS_MODES = ("camera", "camera+kg", "state")
-"""Regimes a baseline can train on (``state``: privileged object poses, no image — an upper bound)."""
+from kgm3po.envs.manip_env import OBS_MODES
+from kgm3po.settings import override
 
 
 @dataclass(frozen=True)
@@ -62,22 +62,25 @@ def agent_obs(name: str, obs: str | None = None) -> str:
 
 
 def agent_config(name: str, overrides: dict[str, Any] | None = None):
-    """The agent's default config with top-level fields overridden; unknown fields are a one-line error."""
+    """The agent's default config with ``overrides`` applied (dotted keys reach nested settings, e.g.
+    ``plan.horizon``; string values are parsed to the field's type); a bad key or value is a one-line
+    ``SettingError`` (``kgm3po.settings``)."""
     agent_obs(name)
     _, cfg_cls = AGENTS[name].load()
-    overrides = dict(overrides or {})
-    valid = {f.name for f in fields(cfg_cls)}
-    unknown = sorted(set(overrides) - valid)
-    if unknown:
-        raise ValueError(f"unknown {name} setting(s) {', '.join(unknown)}; valid: {', '.join(sorted(valid))}")
-    return replace(cfg_cls(), **overrides)
+    return override(cfg_cls(), overrides, what=name)
 
 
 def make_agent(
-    name: str, obs_space: gym.spaces.Dict, action_dim: int, num_tasks: int, overrides: dict[str, Any] | None = None
+    name: str,
+    obs_space: gym.spaces.Dict,
+    action_dim: int,
+    num_tasks: int,
+    overrides: dict[str, Any] | None = None,
+    config: Any = None,
 ):
-    """Build an agent with its default config, top-level fields overridden by ``overrides``."""
-    cfg = agent_config(name, overrides)
+    """Build an agent from its config: ``config`` when given (already built), else its defaults with
+    ``overrides`` applied."""
+    cfg = config if config is not None else agent_config(name, overrides)
     agent = AGENTS[name].load()[0](obs_space, action_dim, num_tasks, cfg)
     agent.name = name
     return agent

@@ -71,24 +71,3 @@ def explained_variance(target: torch.Tensor, prediction: torch.Tensor) -> float:
     """1 - Var(target - prediction) / Var(target) (0 when the target is constant)."""
     var = target.var()
     return float(1 - (target - prediction).var() / var) if var > 0 else 0.0
-
-
-def gae(
-    rewards: torch.Tensor,
-    values: torch.Tensor,
-    next_values: torch.Tensor,
-    terminated: torch.Tensor,
-    truncated: torch.Tensor,
-    gamma: float,
-    lam: float,
-) -> torch.Tensor:
-    """(T, N) GAE advantages; ``next_values`` are V of the true next observations, so a truncated episode
-    bootstraps from its final observation and a terminated one does not."""
-    adv = torch.zeros_like(rewards)
-    last = torch.zeros_like(rewards[0])
-    for t in reversed(range(rewards.shape[0])):
-        delta = rewards[t] + gamma * (1 - terminated[t]) * next_values[t] - values[t]
-        cont = 1 - torch.clamp(terminated[t] + truncated[t], max=1.0)
-        last = delta + gamma * lam * cont * last
-        adv[t] = last
-    return adv

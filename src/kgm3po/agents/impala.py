@@ -30,7 +30,7 @@ actors with the weights (``policy_state``).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any, NamedTuple
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -38,14 +38,17 @@ import torch
 from torch import nn
 
 from kgm3po.agents.actor_critic import ActorCritic, explained_variance, sample
+from kgm3po.agents.base import AgentConfig
 from kgm3po.agents.common import gaussian_entropy, gaussian_log_prob
+from kgm3po.agents.returns import vtrace
 from kgm3po.agents.rollout import Rollout, flatten, next_step
+from kgm3po.settings import Bounds
 
 OPTIMIZERS = ("rmsprop", "adam")
 
 
 @dataclass(frozen=True)
-class IMPALAConfig:
+class IMPALAConfig(AgentConfig):
     """IMPALA hyperparameters (sources in the module docstring)."""
 
     rollout: int = 32
@@ -87,10 +90,25 @@ class IMPALAConfig:
     normalize_obs: bool = True
     """Running mean / std normalisation of the proprio vector."""
 
+    bounds: ClassVar[Bounds] = {
+        **AgentConfig.bounds,
+        "actors": (1, None),
+        "learner_batch": (0, None),
+        "rho_bar": (0.0, None),
+        "c_bar": (0.0, None),
+        "vtrace_lambda": (0.0, 1.0),
+        "value_coef": (0.0, None),
+        "entropy_coef": (0.0, None),
+        "lr": (0.0, None),
+        "rms_alpha": (0.0, 1.0),
+        "rms_eps": (0.0, None),
+        "max_grad_norm": (0.0, None),
+        "hidden": (1, None),
+        "task_embedding": (1, None),
+    }
+
     def __post_init__(self) -> None:
-        for name in ("rollout", "actors", "hidden", "task_embedding"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"impala setting {name} must be >= 1, got {getattr(self, name)}")
+        super().__post_init__()
         if not 0 <= self.learner_batch <= self.actors:
             raise ValueError(
                 f"impala setting learner_batch must be in 0..actors={self.actors}, got {self.learner_batch}"
@@ -102,53 +120,6 @@ class IMPALAConfig:
     def batch(self) -> int:
         """Unrolls per update."""
         return self.learner_batch or self.actors
-
-
-class VTrace(NamedTuple):
-    vs: torch.Tensor
-    """(T, N) V-trace value targets."""
-    pg_advantages: torch.Tensor
-    """(T, N) ``ρ_t (r_t + γ vs_{t+1} - V(x_t))``."""
-    rhos: torch.Tensor
-    """(T, N) untruncated importance weights π/μ."""
-
-
-@torch.no_grad()
-def vtrace(
-    log_rhos: torch.Tensor,
-    rewards: torch.Tensor,
-    values: torch.Tensor,
-    next_values: torch.Tensor,
-    terminated: torch.Tensor,
-    truncated: torch.Tensor,
-    gamma: float = 0.99,
-    rho_bar: float = 1.0,
-    c_bar: float = 1.0,
-    lam: float = 1.0,
-) -> VTrace:
-    """V-trace targets of (T, N) unrolls (IMPALA eq. 1, by its backward recursion).
-
-    ``log_rhos = log π(a_t|x_t) - log μ(a_t|x_t)``; ``values[t] = V(x_t)``; ``next_values[t]`` is V of the true
-    next observation (``values[t + 1]`` inside an episode, V of the final observation at an episode end and of
-    the bootstrap observation at ``t = T - 1``). A terminated step does not bootstrap; a truncated one
-    bootstraps from its final observation; no trace crosses an episode boundary.
-    """
-    rhos = log_rhos.exp()
-    rho = rhos.clamp(max=rho_bar)
-    c = lam * rhos.clamp(max=c_bar)
-    alive = 1.0 - terminated
-    cont = 1.0 - (terminated + truncated).clamp(max=1.0)
-    deltas = rho * (rewards + gamma * alive * next_values - values)
-    vs_minus_v = torch.zeros_like(values)
-    acc = torch.zeros_like(values[0])
-    for t in reversed(range(values.shape[0])):
-        acc = deltas[t] + gamma * c[t] * cont[t] * acc
-        vs_minus_v[t] = acc
-    vs = values + vs_minus_v
-    vs_next = next_values.clone()  # the target of x_{t+1}: vs[t + 1] inside an episode, else its value
-    vs_next[:-1] = torch.where(cont[:-1] > 0, vs[1:], next_values[:-1])
-    pg_adv = rho * (rewards + gamma * alive * vs_next - values)
-    return VTrace(vs, pg_adv, rhos)
 
 
 class IMPALA:

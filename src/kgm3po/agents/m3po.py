@@ -24,23 +24,25 @@ Minibatches are whole env sequences, so the multi-step losses see consecutive st
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 import torch
 from torch import nn
 
-from kgm3po.agents.actor_critic import gae
+from kgm3po.agents.base import AgentConfig
 from kgm3po.agents.common import RunningScale, TwoHot, gaussian_entropy, gaussian_log_prob, linear_schedule
 from kgm3po.agents.planner import PlannerConfig, plan
+from kgm3po.agents.returns import clipped_surrogate, gae
 from kgm3po.agents.rollout import Rollout, flatten, index, next_step
-from kgm3po.agents.world_model import WorldModel, model_size
+from kgm3po.agents.world_model import MODEL_SIZES, WorldModel, model_size
 from kgm3po.models import EncoderConfig
+from kgm3po.settings import Bounds
 
 
 @dataclass(frozen=True)
-class M3POConfig:
+class M3POConfig(AgentConfig):
     """Hyperparameters (PPO part as this project's PPO baseline, world-model weights from TD-MPC2).
 
     The discount, GAE λ, rollout length and update count are those of ``PPOConfig`` (γ 0.8 and λ 0.9 from
@@ -106,6 +108,32 @@ class M3POConfig:
     """Per-step discount of the multi-step losses."""
     consistency_coef: float = 20.0
     reward_coef: float = 0.1
+
+    bounds: ClassVar[Bounds] = {
+        **AgentConfig.bounds,
+        "gae_lambda": (0.0, 1.0),
+        "clip": (0.0, 1.0),
+        "dual_clip": (0.0, None),
+        "epochs": (1, None),
+        "minibatches": (1, None),
+        "lr": (0.0, None),
+        "desired_kl": (0.0, None),
+        "max_grad_norm": (0.0, None),
+        "value_coef": (0.0, None),
+        "entropy_coef": (0.0, None),
+        "p_plan_start": (0.0, 1.0),
+        "p_plan_end": (0.0, 1.0),
+        "p_plan_fraction": (0.0, 1.0),
+        "beta_start": (0.0, None),
+        "beta_end": (0.0, None),
+        "beta_fraction": (0.0, 1.0),
+        "bonus_max": (0.0, None),
+        "model_horizon": (1, None),
+        "rho": (0.0, 1.0),
+        "consistency_coef": (0.0, None),
+        "reward_coef": (0.0, None),
+    }
+    choices: ClassVar[dict[str, tuple[Any, ...]]] = {"size": tuple(MODEL_SIZES)}
 
 
 class M3PO:
@@ -230,9 +258,7 @@ class M3PO:
         ratio = (logp - ro.extras["logprob"][:, idx].reshape(-1)).clamp(max=20.0).exp()
         a = adv.reshape(-1)
         a = (a - a.mean()) / (a.std() + 1e-8)
-        surrogate = torch.min(ratio * a, ratio.clamp(1 - c.clip, 1 + c.clip) * a)
-        if c.dual_clip > 0:
-            surrogate = torch.where(a < 0, torch.max(surrogate, c.dual_clip * a), surrogate)
+        surrogate = clipped_surrogate(ratio, a, c.clip, c.dual_clip)
         pg = -surrogate.mean()
         v_loss = self.bins.loss(self.model.value_logits(z, e), returns.reshape(-1)).mean()
         entropy = gaussian_entropy(log_std).mean()

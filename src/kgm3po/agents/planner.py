@@ -9,14 +9,18 @@ set rolled out from the policy), keeps the ``elites`` best and refits mean and s
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 
 from kgm3po.agents.world_model import WorldModel
+from kgm3po.settings import Bounds, validate
 
 
 @dataclass(frozen=True)
 class PlannerConfig:
+    """MPPI in latent space (M3PO's collection planner)."""
+
     horizon: int = 5
     """Planning horizon (steps)."""
     samples: int = 32
@@ -33,6 +37,25 @@ class PlannerConfig:
     """Lower bound of the sampling std."""
     max_std: float = 1.0
     """Initial sampling std."""
+
+    bounds: ClassVar[Bounds] = {
+        "horizon": (1, None),
+        "samples": (1, None),
+        "policy_samples": (0, None),
+        "iterations": (1, None),
+        "elites": (1, None),
+        "temperature": (1e-6, None),
+        "min_std": (0.0, None),
+        "max_std": (0.0, None),
+    }
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if self.policy_samples > self.samples or self.elites > self.samples:
+            raise ValueError(
+                f"plan.policy_samples ({self.policy_samples}) and plan.elites ({self.elites}) must be <= "
+                f"plan.samples ({self.samples})"
+            )
 
 
 @torch.no_grad()

@@ -15,20 +15,23 @@ the env gets it clipped to [-1, 1].
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 import torch
 from torch import nn
 
-from kgm3po.agents.actor_critic import ActorCritic, explained_variance, gae, sample
+from kgm3po.agents.actor_critic import ActorCritic, explained_variance, sample
+from kgm3po.agents.base import AgentConfig
 from kgm3po.agents.common import gaussian_entropy, gaussian_log_prob
+from kgm3po.agents.returns import clipped_surrogate, gae
 from kgm3po.agents.rollout import Rollout, flatten, index, next_step
+from kgm3po.settings import Bounds
 
 
 @dataclass(frozen=True)
-class PPOConfig:
+class PPOConfig(AgentConfig):
     """PPO hyperparameters."""
 
     rollout: int = 64
@@ -58,6 +61,20 @@ class PPOConfig:
     log_std_init: float = -0.5
     normalize_obs: bool = True
     """Running mean / std normalisation of the proprio vector."""
+
+    bounds: ClassVar[Bounds] = {
+        **AgentConfig.bounds,
+        "gae_lambda": (0.0, 1.0),
+        "clip": (0.0, 1.0),
+        "epochs": (1, None),
+        "minibatches": (1, None),
+        "lr": (0.0, None),
+        "value_coef": (0.0, None),
+        "entropy_coef": (0.0, None),
+        "max_grad_norm": (0.0, None),
+        "target_kl": (0.0, None),
+        "hidden": (1, None),
+    }
 
 
 class PPO:
@@ -107,7 +124,7 @@ class PPO:
                 log_ratio = logp - old_logp[i]
                 ratio = log_ratio.exp()
                 a = (adv[i] - adv[i].mean()) / (adv[i].std() + 1e-8)
-                pg = -torch.min(ratio * a, ratio.clamp(1 - c.clip, 1 + c.clip) * a).mean()
+                pg = -clipped_surrogate(ratio, a, c.clip).mean()
                 if c.clip_value:
                     v_clip = values[i] + (v - values[i]).clamp(-c.clip, c.clip)
                     v_loss = 0.5 * torch.max((v - returns[i]) ** 2, (v_clip - returns[i]) ** 2).mean()

@@ -49,7 +49,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import asdict, dataclass, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -59,13 +59,15 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
+from kgm3po.agents.base import AgentConfig
 from kgm3po.agents.common import gaussian_log_prob, mlp
 from kgm3po.agents.rollout import Rollout, flatten
 from kgm3po.models import EncoderConfig, ObservationEncoder, encoder_config
+from kgm3po.settings import Bounds
 
 
 @dataclass(frozen=True)
-class SACConfig:
+class SACConfig(AgentConfig):
     """SAC hyperparameters (sources in the module docstring)."""
 
     rollout: int = 8
@@ -108,14 +110,26 @@ class SACConfig:
     encoder: str = "default"
     """Preset of the shared encoder (``kgm3po.models.ENCODER_PRESETS``)."""
 
+    bounds: ClassVar[Bounds] = {
+        **AgentConfig.bounds,
+        "tau": (1e-6, 1.0),
+        "lr": (0.0, None),
+        "batch_size": (1, None),
+        "utd": (0.0, None),
+        "learning_starts": (0, None),
+        "capacity": (1, None),
+        "actor_every": (1, None),
+        "target_every": (1, None),
+        "init_temperature": (0.0, None),
+        "hidden": (1, None),
+        "shift_pad": (0, None),
+        "max_grad_norm": (0.0, None),
+    }
+
     def __post_init__(self) -> None:
-        for name in ("rollout", "batch_size", "capacity", "actor_every", "target_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"SACConfig.{name} must be >= 1, got {getattr(self, name)}")
+        super().__post_init__()
         if self.capacity < self.learning_starts:
             raise ValueError(f"capacity {self.capacity} must be >= learning_starts {self.learning_starts}")
-        if self.utd < 0 or self.learning_starts < 0 or not 0 < self.tau <= 1:
-            raise ValueError("utd and learning_starts must be >= 0 and tau in (0, 1]")
 
 
 def random_shift(rgb: torch.Tensor, pad: int = 4) -> torch.Tensor:

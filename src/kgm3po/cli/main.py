@@ -11,6 +11,8 @@ import json
 import sys
 from pathlib import Path
 
+from kgm3po.envs.manip_env import OBS_MODES
+from kgm3po.settings import parse_pairs, parse_value
 from kgm3po.sim.rendering import RENDER_MODES
 from kgm3po.sim.robots import ROBOTS
 from kgm3po.tasks import SPLITS, TASKS
@@ -31,6 +33,16 @@ def _choice(kind: str, valid: list[str] | tuple[str, ...]):
 
     parse.__name__ = kind
     return parse
+
+
+def _seed(value: str) -> int:
+    try:
+        n = int(value)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {value!r}")
+    return n
 
 
 def _positive(name: str):
@@ -90,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=f"roll out the {what}")
         _task_robot(p)
         p.add_argument("--episodes", type=_positive("--episodes"), default=100)
-        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--seed", type=_seed, default=0)
         p.add_argument("--json", action="store_true", help="print one JSON object")
         p.add_argument("--per-episode", action="store_true", help="include per-episode returns and successes")
 
@@ -98,45 +110,45 @@ def build_parser() -> argparse.ArgumentParser:
     bsub = bench.add_subparsers(dest="what", required=True, parser_class=_Parser)
     be = bsub.add_parser("env", help="env-steps per second of the batched vector env")
     _task_robot(be)
-    be.add_argument("--obs", type=_choice("obs mode", ["state", "camera", "camera+kg"]), default="camera")
+    be.add_argument("--obs", type=_choice("obs mode", list(OBS_MODES)), default="camera")
     be.add_argument("--num-envs", type=_positive("--num-envs"), default=8)
     be.add_argument("--steps", type=_positive("--steps"), default=200, help="vector steps (each steps every env)")
     be.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core; 0: inline)")
     be.add_argument("--render-mode", type=_choice("render mode", RENDER_MODES), default="fast")
-    be.add_argument("--seed", type=int, default=0)
+    be.add_argument("--seed", type=_seed, default=0)
     be.add_argument("--no-breakdown", action="store_true", help="skip the physics / IK / render breakdown")
     be.add_argument("--json", action="store_true")
 
     r = sub.add_parser("render", help="save a wrist | scan image (full mode) or an expert-episode video")
     _task_robot(r)
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=_seed, default=0)
     r.add_argument("--out", type=Path, help="PNG file: wrist view and one scan view side by side")
     r.add_argument("--video", type=Path, help="MP4 file: one scripted-expert episode")
 
     d = sub.add_parser("demo", help="the default job: expert vs random on a task, report and video")
     _task_robot(d)
     d.add_argument("--episodes", type=_positive("--episodes"), default=50)
-    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--seed", type=_seed, default=0)
     d.add_argument("--out", type=Path, default=None, help="run directory (default runs/demo-<task>-<robot>-<time>)")
     d.add_argument("--no-video", action="store_true")
 
     c = sub.add_parser("calibrate", help="measure R_rand and R_exp per env and write the calibration file")
     c.add_argument("--episodes", type=_positive("--episodes"), default=100)
-    c.add_argument("--seed", type=int, default=1000)
+    c.add_argument("--seed", type=_seed, default=1000)
     c.add_argument("--out", type=Path, default=None, help="output JSON (default: the file shipped in the package)")
     c.add_argument("--tasks", type=_choice("task", list(TASKS)), nargs="+", default=None)
     c.add_argument("--robots", type=_choice("robot", list(ROBOTS)), nargs="+", default=None)
 
     gr = sub.add_parser("graph", help="record the online scene graph of one expert episode (JSON per step, pictures)")
     _task_robot(gr)
-    gr.add_argument("--seed", type=int, default=0)
+    gr.add_argument("--seed", type=_seed, default=0)
     gr.add_argument("--steps", type=_positive("--steps"), default=48, help="at most this many steps")
     gr.add_argument("--out", type=Path, required=True, help="output directory")
     _graph_args(gr)
     ge = sub.add_parser("graph-eval", help="scene-graph quality against simulator ground truth")
     _task_robot(ge)
     ge.add_argument("--episodes", type=_positive("--episodes"), default=20)
-    ge.add_argument("--seed", type=int, default=0)
+    ge.add_argument("--seed", type=_seed, default=0)
     ge.add_argument("--policy", type=_choice("policy", ["expert", "random"]), default="expert")
     ge.add_argument("--json", action="store_true")
     _graph_args(ge)
@@ -149,7 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--agent", type=_choice("agent", list(AGENTS)), default="kg-m3po")
     tr.add_argument(
         "--obs",
-        type=_choice("obs mode", ["camera", "camera+kg", "state"]),
+        type=_choice("obs mode", list(OBS_MODES)),
         default=None,
         help="observation regime of ppo / sac / impala (default camera; state = privileged object poses); "
         "m3po and kg-m3po imply theirs",
@@ -157,7 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--steps", type=_positive("--steps"), default=20_000, help="env-step budget")
     tr.add_argument("--num-envs", type=_positive("--num-envs"), default=8)
     tr.add_argument("--workers", type=int, default=None, help="env worker processes (default: one per core)")
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--seed", type=_seed, default=0)
     tr.add_argument("--eval-every", type=_positive("--eval-every"), default=10_000)
     tr.add_argument("--eval-episodes", type=_positive("--eval-episodes"), default=10)
     tr.add_argument("--final-eval-episodes", type=_positive("--final-eval-episodes"), default=50)
@@ -169,7 +181,14 @@ def build_parser() -> argparse.ArgumentParser:
         default="default",
         help="training-env curriculum (default: tolerances and randomisation ramped over the first 300k steps)",
     )
-    tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="agent setting, e.g. planner=false")
+    tr.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a setting, dotted keys into nested ones: agent settings (planner=false, plan.horizon=3) or the "
+        "scene graph's under kg. (kg.noise=high, kg.source=ground_truth)",
+    )
     tr.add_argument(
         "--reward-weight",
         action="append",
@@ -306,17 +325,17 @@ def _cmd_graph_eval(args: argparse.Namespace) -> None:
         print(f"  {name:12s} precision {row['precision']}  recall {row['recall']}  (support {row['support']})")
 
 
-def _agent_settings(pairs: list[str]) -> dict:
-    out: dict = {}
-    for pair in pairs:
-        key, sep, raw = pair.partition("=")
-        if not sep:
-            raise UsageError(f"--set needs KEY=VALUE, got {pair!r}")
-        try:
-            out[key] = json.loads(raw.lower() if raw.lower() in ("true", "false") else raw)
-        except json.JSONDecodeError:
-            out[key] = raw
-    return out
+def _settings(pairs: list[str]) -> tuple[dict, dict]:
+    """``--set`` pairs split into (agent settings, scene-graph settings under ``kg.``); values parsed from
+    text here, typed and range-checked against the config dataclasses later (``kgm3po.settings``)."""
+    agent, kg = {}, {}
+    for key, raw in parse_pairs(pairs).items():
+        value = parse_value(raw)
+        if key.startswith("kg."):
+            kg[key[3:]] = value
+        else:
+            agent[key.removeprefix("agent.")] = value
+    return agent, kg
 
 
 def _reward_weights(pairs: list[str]) -> dict[str, float]:
@@ -343,6 +362,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         raise UsageError(f"--workers must be in 0..{args.num_envs}, got {args.workers}")
     if args.resume and args.out is None:
         raise UsageError("--resume needs --out RUN_DIR (the run to continue)")
+    agent_settings, kg_settings = _settings(args.set)
     cfg = TrainConfig(
         task=args.task,
         robot=args.robot,
@@ -360,7 +380,8 @@ def _cmd_train(args: argparse.Namespace) -> None:
         curriculum=args.curriculum,
         video=not args.no_video,
         update_threads=args.update_threads,
-        agent_config=_agent_settings(args.set),
+        agent_config=agent_settings,
+        kg=kg_settings,
         reward_weights=_reward_weights(args.reward_weight),
         ray_address=args.ray_address,
     )
@@ -379,10 +400,7 @@ def _cmd_eval(args: argparse.Namespace) -> None:
     from kgm3po.train.trainer import load_run
 
     cfg, agent = load_run(args.run)
-    res = {
-        t: evaluate_agent(agent, t, cfg.robot, args.episodes, cfg.obs, {"randomisation": cfg.randomisation})
-        for t in cfg.tasks
-    }
+    res = {t: evaluate_agent(agent, t, cfg.robot, args.episodes, cfg.obs, cfg.env_settings) for t in cfg.tasks}
     out = {
         "run": str(args.run),
         "episodes": args.episodes,

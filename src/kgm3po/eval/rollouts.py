@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -48,6 +49,53 @@ def policy_fn(env: ManipulationEnv, policy: str, seed: int) -> tuple[Callable[[]
     raise ValueError(f"unknown policy {policy!r}; valid policies: {', '.join(POLICIES)}")
 
 
+@dataclass
+class EpisodeStats:
+    """Per-episode results of ``play``."""
+
+    returns: list[float]
+    successes: list[bool]
+    lengths: list[int]
+
+
+def play(
+    env: ManipulationEnv,
+    act: Callable[[dict], np.ndarray],
+    seeds: list[int],
+    on_reset: Callable[[], None] = lambda: None,
+    on_step: Callable[[ManipulationEnv], None] | None = None,
+    frames: list[np.ndarray] | None = None,
+    bar: Any = None,
+) -> EpisodeStats:
+    """The one episode loop: reset with each seed, ``act(obs)`` until the episode ends. ``on_step`` sees the
+    env after the reset and after every step; ``frames`` collects ``env.render()`` before every step of
+    the first episode; ``bar`` (tqdm) shows the running success."""
+    stats = EpisodeStats([], [], [])
+    for k, seed in enumerate(seeds):
+        obs, _ = env.reset(seed=seed)
+        on_reset()
+        if on_step:
+            on_step(env)
+        total, steps, info = 0.0, 0, {"success": False}
+        while True:
+            if frames is not None and k == 0:
+                frames.append(env.render())
+            obs, r, term, trunc, info = env.step(act(obs))
+            total += float(r)
+            steps += 1
+            if on_step:
+                on_step(env)
+            if term or trunc:
+                break
+        stats.returns.append(total)
+        stats.successes.append(bool(info.get("success", False)))
+        stats.lengths.append(steps)
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(success=f"{np.mean(stats.successes):.2f}", refresh=False)
+    return stats
+
+
 def run_episodes(
     task: str,
     robot: str,
@@ -65,26 +113,10 @@ def run_episodes(
     own = env is None
     env = env or make_env(task, robot, obs_mode=env_kwargs.pop("obs_mode", "state"), **env_kwargs)
     act, on_reset = policy_fn(env, policy, seed)
-    returns, successes, lengths = [], [], []
-    bar = tqdm(range(episodes), desc=f"{policy} {env_id(task, robot)}", disable=not progress, unit="ep")
-    for k in bar:
-        env.reset(seed=seed + k)
-        on_reset()
-        if on_step:
-            on_step(env)
-        total, steps, info = 0.0, 0, {"success": False}
-        while True:
-            _, r, term, trunc, info = env.step(act())
-            total += r
-            steps += 1
-            if on_step:
-                on_step(env)
-            if term or trunc:
-                break
-        returns.append(total)
-        successes.append(bool(info["success"]))
-        lengths.append(steps)
-        bar.set_postfix(success=f"{np.mean(successes):.2f}", refresh=False)
+    bar = tqdm(total=episodes, desc=f"{policy} {env_id(task, robot)}", disable=not progress, unit="ep")
+    stats = play(env, lambda obs: act(), [seed + k for k in range(episodes)], on_reset, on_step, bar=bar)
+    bar.close()
+    returns, successes, lengths = stats.returns, stats.successes, stats.lengths
     if own:
         env.close()
     return RolloutSummary(

@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 
 from kgm3po.envs.registry import make_env
+from kgm3po.envs.resources import check_fits
 from kgm3po.envs.vector import make_vector_env
 from kgm3po.sim.gl import select_gl_backend
 from kgm3po.sim.scene import SCAN_CAMERAS
@@ -125,6 +126,7 @@ def bench_env(
     """Env-steps per second of a batched vector env under uniform-random actions."""
     if num_envs < 1 or steps < 1:
         raise ValueError(f"num_envs and steps must be >= 1, got {num_envs} and {steps}")
+    check_fits(num_envs, obs, num_workers)
     venv = make_vector_env(
         task,
         robot,

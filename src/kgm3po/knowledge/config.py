@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 from kgm3po.knowledge.amodal import AmodalConfig
 from kgm3po.knowledge.perception import PerceptionConfig
 from kgm3po.knowledge.relations import RelationConfig
+from kgm3po.settings import override
 
 
 @dataclass(frozen=True)
@@ -40,15 +41,12 @@ class KGConfig:
 
 
 def kg_config(value: KGConfig | dict[str, Any] | None) -> KGConfig:
-    """A ``KGConfig`` from None (defaults), a config, or a dict of top-level field overrides."""
+    """A ``KGConfig`` from None (defaults), a config, or a dict of overrides (dotted keys reach the nested
+    perception / relation / amodal settings, e.g. ``relations.near``)."""
     if value is None:
         return KGConfig()
     if isinstance(value, KGConfig):
         return value
     if isinstance(value, dict):
-        names = {f.name for f in fields(KGConfig)}
-        unknown = sorted(set(value) - names)
-        if unknown:
-            raise ValueError(f"unknown graph setting(s) {', '.join(unknown)}; valid: {', '.join(sorted(names))}")
-        return replace(KGConfig(), **value)
+        return override(KGConfig(), value, what="graph")
     raise ValueError(f"graph settings must be a KGConfig or a dict, got {type(value).__name__}")

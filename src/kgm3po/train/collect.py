@@ -37,9 +37,9 @@ def env_fns(cfg: Any, num_envs: int, offset: int = 0) -> list:
             tasks[(offset + i) % len(tasks)],
             cfg.robot,
             obs_mode=cfg.obs,
-            randomisation=cfg.randomisation,
             curriculum=cfg.curriculum,
             reward_weights=cfg.reward_weights,
+            **cfg.env_settings,
         )
         for i in range(num_envs)
     ]

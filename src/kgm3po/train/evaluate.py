@@ -11,6 +11,7 @@ import torch
 
 from kgm3po.envs.registry import env_id, make_env
 from kgm3po.eval.calibration import normalized_score
+from kgm3po.eval.rollouts import play
 from kgm3po.models import obs_to_torch
 
 EVAL_SEED = 100_000
@@ -30,21 +31,15 @@ def evaluate_agent(
     """Run ``episodes`` episodes with the deterministic policy; optionally record the first as an MP4."""
     own = env is None
     env = env or make_env(task, robot, obs_mode=obs_mode, **(env_kwargs or {}))
-    returns, successes, lengths = [], [], []
-    frames: list[np.ndarray] = []
-    for ep in range(episodes):
-        obs, _ = env.reset(seed=EVAL_SEED + ep)
-        total, done, n, info = 0.0, False, 0, {}
-        while not done:
-            if video is not None and ep == 0:
-                frames.append(env.render())
-            with torch.no_grad():
-                action, _ = agent.act(obs_to_torch(obs, add_batch_dim=True), deterministic=True)
-            obs, r, term, trunc, info = env.step(action[0])
-            total, n, done = total + float(r), n + 1, bool(term or trunc)
-        returns.append(total)
-        successes.append(bool(info.get("success", False)))
-        lengths.append(n)
+    frames: list[np.ndarray] | None = [] if video is not None else None
+
+    def act(obs: dict) -> np.ndarray:
+        with torch.no_grad():
+            action, _ = agent.act(obs_to_torch(obs, add_batch_dim=True), deterministic=True)
+        return action[0]
+
+    stats = play(env, act, [EVAL_SEED + ep for ep in range(episodes)], frames=frames)
+    returns, successes, lengths = stats.returns, stats.successes, stats.lengths
     if video is not None and frames:
         video.parent.mkdir(parents=True, exist_ok=True)
         tmp = video.with_name(video.stem + ".tmp.mp4")

@@ -55,9 +55,13 @@ class _Actor:
         self.venv = BatchedVectorEnv(fns, num_workers=0)
         action_dim = self.venv.single_action_space.shape[0]
         self.agent = make_agent(
-            cfg.agent, self.venv.single_observation_space, action_dim, len(TASK_ORDER), cfg.agent_config
+            cfg.agent, self.venv.single_observation_space, action_dim, len(TASK_ORDER), config=cfg.agent_settings
         )
         self.stepper = RolloutStepper(self.venv, seed)
+
+    def spaces(self) -> tuple[Any, int]:
+        """(observation space, action dimension) of this actor's envs (the trainer builds the agent from them)."""
+        return self.venv.single_observation_space, self.venv.single_action_space.shape[0]
 
     def unroll(
         self, policy_state: dict[str, Any], step: int
@@ -83,9 +87,7 @@ class RayCollector:
     """``actors`` Ray actors with ``num_envs / actors`` envs each; see the module docstring."""
 
     def __init__(self, cfg: Any, seed: int) -> None:
-        from kgm3po.agents import agent_config
-
-        acfg = agent_config(cfg.agent, cfg.agent_config)
+        acfg = cfg.agent_settings
         self.actors_n: int = acfg.actors
         self.batch: int = acfg.batch
         if cfg.num_envs % self.actors_n:
@@ -123,6 +125,10 @@ class RayCollector:
             self._actors = [
                 remote.remote(cfg, i, self.envs_per_actor, seed + ACTOR_SEED_STRIDE * i) for i in range(self.actors_n)
             ]
+            try:
+                self.observation_space, self.action_dim = ray.get(self._actors[0].spaces.remote())
+            except ray.exceptions.RayError as exc:
+                raise CollectorError(f"IMPALA actor 0 of {self.actors_n} failed to start: {_one_line(exc)}") from None
         except BaseException:
             self.close()
             raise

@@ -26,8 +26,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from kgm3po.agents import agent_config, agent_obs, make_agent
+from kgm3po.agents import AGENTS, agent_config, agent_obs, make_agent
 from kgm3po.envs.registry import make_env
+from kgm3po.envs.resources import check_fits
+from kgm3po.knowledge.config import kg_config
 from kgm3po.tasks import TASK_ORDER, task_class
 from kgm3po.train.checkpoint import CheckpointManager, capture_rng, restore_rng
 from kgm3po.train.collect import VectorCollector
@@ -46,6 +48,7 @@ MUST_MATCH = [
     "curriculum",
     "reward_weights",
     "agent_config",
+    "kg",
 ]
 
 LEVEL_SHARE = 0.5
@@ -109,12 +112,19 @@ class TrainConfig:
     ``kg-m3po``."""
     ray_address: str | None = None
     """IMPALA: the Ray cluster to join (None: start a local Ray instance)."""
+    kg: dict[str, Any] = field(default_factory=dict)
+    """Scene-graph setting overrides (``KGConfig`` fields, dotted keys: ``{"noise": "high"}``; on the command
+    line ``--set kg.noise=high``) of the training and evaluation envs; only with obs ``camera+kg``."""
 
     def __post_init__(self) -> None:
         if self.task != "all":
             task_class(self.task)
         self.obs = agent_obs(self.agent, self.obs or None)
-        settings = agent_config(self.agent, self.agent_config)  # bad settings fail before a run dir exists
+        settings = self.agent_settings  # bad settings fail before a run dir exists
+        if self.kg:
+            if self.obs != "camera+kg":
+                raise ValueError(f"graph settings (kg.*) need obs camera+kg; {self.agent} trains on {self.obs}")
+            kg_config(self.kg)
         self.reward_weights = {**training_reward_weights(settings.gamma, self.tasks), **self.reward_weights}
         for task in self.tasks:
             terms = [t.name for t in task_class(task)().reward_terms()]
@@ -127,6 +137,18 @@ class TrainConfig:
         for name in ("steps", "num_envs", "eval_every", "eval_episodes", "final_eval_episodes", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+    @property
+    def agent_settings(self) -> Any:
+        """The agent's config: its defaults with ``agent_config`` applied (built once)."""
+        if "_agent_settings" not in self.__dict__:
+            self.__dict__["_agent_settings"] = agent_config(self.agent, self.agent_config)
+        return self.__dict__["_agent_settings"]
+
+    @property
+    def env_settings(self) -> dict[str, Any]:
+        """What every env of the run is built with besides task, robot and obs mode (evaluation envs too)."""
+        return {"randomisation": self.randomisation, **({"kg": self.kg} if self.kg else {})}
 
     @property
     def tasks(self) -> list[str]:
@@ -143,6 +165,7 @@ def _collector(cfg: TrainConfig, agent_collector: str, seed: int):
 
 def train(cfg: TrainConfig, out: Path | None = None, resume: bool = False, progress: bool = True) -> Path:
     """Train; returns the run directory."""
+    check_fits(cfg.num_envs, cfg.obs, cfg.workers)  # before a run directory exists
     if resume:
         if out is None or not (out / "config.json").is_file():
             raise ValueError(f"--resume needs the run directory of an earlier run, got {out}")
@@ -161,106 +184,132 @@ def train(cfg: TrainConfig, out: Path | None = None, resume: bool = False, progr
     return _loop(cfg, run_dir, rng, resume, progress)
 
 
+@dataclass
+class _Progress:
+    """Counters a checkpoint carries besides the agent and the RNGs."""
+
+    step: int
+    next_eval: int
+    next_ckpt: int
+    resets: int
+    """How often the run was resumed (the collector's seed moves on with it)."""
+    resumed_from: list[int] = field(default_factory=list)
+
+
 def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) -> Path:
-    env = make_env(cfg.tasks[0], cfg.robot, obs_mode=cfg.obs)  # for the spaces
-    agent = make_agent(cfg.agent, env.observation_space, env.action_space.shape[0], len(TASK_ORDER), cfg.agent_config)
-    env.close()
     ckpts = CheckpointManager(run_dir / "checkpoints")
-    step, next_eval, next_ckpt, resets = 0, cfg.eval_every, cfg.checkpoint_every, 0
-    resumed_from: list[int] = []
-    if resume:
-        state = ckpts.load_latest()
+    state = ckpts.load_latest() if resume else None
+    prog = _Progress(0, cfg.eval_every, cfg.checkpoint_every, 0)
+    if state is not None:
+        prog = _Progress(
+            state["step"],
+            state["next_eval"],
+            state["next_ckpt"],
+            state["resets"] + 1,
+            [*state["resumed_from"], state["step"]],
+        )
+        restore_rng(state["rng"])
+        rng.bit_generator.state = state["trainer_rng"]
+    agent_kind = AGENTS[cfg.agent].load()[0].collector
+    collector = _collector(cfg, agent_kind, cfg.seed + 10_000 * prog.resets)  # first: it gives the spaces
+    try:
+        agent = make_agent(
+            cfg.agent, collector.observation_space, collector.action_dim, len(TASK_ORDER), config=cfg.agent_settings
+        )
         if state is not None:
             agent.load_state_dict(state["agent"])
-            step, next_eval, next_ckpt, resets = (
-                state["step"],
-                state["next_eval"],
-                state["next_ckpt"],
-                state["resets"] + 1,
-            )
-            resumed_from = [*state["resumed_from"], step]
-            restore_rng(state["rng"])
-            rng.bit_generator.state = state["trainer_rng"]
-    log = RunLogger(run_dir, resume_step=step if resume else None)
-    # One intra-op thread while acting: the env workers hold the cores then, and OpenMP threads spinning
-    # against busy cores made a batch-2 conv stack 100x slower on 2 cores (0.9 ms -> 136 ms). During the
-    # update the workers wait, so it may use more (``update_threads``; 1 is the safe choice on a busy machine).
-    update_threads = cfg.update_threads or os.cpu_count() or 1
-    torch.set_num_threads(1)
-    collector = _collector(cfg, agent.collector, cfg.seed + 10_000 * resets)
-    try:
-        recent_success: deque[float] = deque(maxlen=50)
-        recent_return: deque[float] = deque(maxlen=50)
-        recent_terms: deque[dict[str, float]] = deque(maxlen=50)
-        bar = tqdm(total=cfg.steps, initial=step, disable=not progress, unit="step", dynamic_ncols=True)
-        timing = {"collect_s": 0.0, "act_s": 0.0, "update_s": 0.0}
-        t_start, step_start = time.perf_counter(), step
-        while step < cfg.steps:
-            t0 = time.perf_counter()
-            agent.progress = step / cfg.steps
-            collector.set_progress(step)
-            ro, episodes = collector.collect(agent, rng)
-            for ret, succ in episodes:
-                recent_return.append(ret)
-                recent_success.append(succ)
-            recent_terms.extend(collector.term_sums)
-            step += ro.T * ro.N
-            t1 = time.perf_counter()
-            torch.set_num_threads(update_threads)
-            metrics = agent.update(ro)
-            torch.set_num_threads(1)
-            t2 = time.perf_counter()
-            timing["collect_s"] += t1 - t0
-            timing["update_s"] += t2 - t1
-            timing["act_s"] = collector.act_s
-            sps = (step - step_start) / (time.perf_counter() - t_start)
-            metrics.update(
-                steps_per_s=sps,
-                collect_s=timing["collect_s"],
-                act_s=timing["act_s"],
-                update_s=timing["update_s"],
-                recent_success=float(np.mean(recent_success)) if recent_success else 0.0,
-                recent_return=float(np.mean(recent_return)) if recent_return else 0.0,
-                reset_failures=collector.reset_failures,
-            )
-            if recent_terms:  # per-term episode sums of the training reward (Isaac Lab's Episode_Reward/<term>)
-                for name in recent_terms[-1]:
-                    metrics[f"reward/{name}"] = float(np.mean([t.get(name, 0.0) for t in recent_terms]))
-            log.scalars(step, metrics)
-            bar.update(ro.T * ro.N)
-            bar.set_postfix(sps=f"{sps:.0f}", success=f"{metrics['recent_success']:.2f}", refresh=False)
-            if step >= next_eval and step < cfg.steps:
-                _evaluate(agent, cfg, log, step, cfg.eval_episodes)
-                next_eval += cfg.eval_every
-            if step >= next_ckpt and step < cfg.steps:
-                next_ckpt += cfg.checkpoint_every
-                ckpts.save(step, _state(agent, rng, step, next_eval, next_ckpt, resets, resumed_from))
-        bar.close()
+        log = RunLogger(run_dir, resume_step=prog.step if resume else None)
+        # One intra-op thread while acting: the env workers hold the cores then, and OpenMP threads spinning
+        # against busy cores made a batch-2 conv stack 100x slower on 2 cores. During the update the workers
+        # wait, so it may use more (``update_threads``; 1 is the safe choice on a busy machine).
+        update_threads = cfg.update_threads or os.cpu_count() or 1
+        torch.set_num_threads(1)
+        timing = _train_until_budget(cfg, agent, collector, log, ckpts, rng, prog, update_threads, progress)
         final = _evaluate(
-            agent, cfg, log, step, cfg.final_eval_episodes, video=run_dir / "eval.mp4" if cfg.video else None
+            agent, cfg, log, prog.step, cfg.final_eval_episodes, video=run_dir / "eval.mp4" if cfg.video else None
         )
-        summary = {
-            "step": step,
-            "resumed_from": resumed_from,
-            "tasks": final,
-            "success_rate": float(np.mean([r["success_rate"] for r in final.values()])),
-            "mean_return": float(np.mean([r["mean_return"] for r in final.values()])),
-            "normalized_score": float(np.mean([r["normalized_score"] for r in final.values()])),
-            "wall_s": round(timing["collect_s"] + timing["update_s"], 2),
-            "collect_s": round(timing["collect_s"], 2),
-            "act_and_plan_s": round(timing["act_s"], 2),
-            "update_s": round(timing["update_s"], 2),
-            "steps_per_s": round((step - step_start) / max(timing["collect_s"] + timing["update_s"], 1e-9), 1),
-            "reset_failures": collector.reset_failures,
-        }
-        write_json(run_dir / "eval.json", summary)
+        write_json(run_dir / "eval.json", _summary(prog, final, timing, collector.reset_failures))
         # saved after the final evaluation: a run killed during it resumes from the previous checkpoint
-        ckpts.save(step, _state(agent, rng, step, next_eval, next_ckpt, resets, resumed_from))
+        ckpts.save(prog.step, _state(agent, rng, prog))
         log.close()
         return run_dir
-
     finally:
         collector.close()
+
+
+def _train_until_budget(cfg, agent, collector, log, ckpts, rng, prog: _Progress, update_threads, progress) -> dict:
+    """Collect / update / evaluate / checkpoint until the budget is spent; returns the time shares."""
+    recent_success: deque[float] = deque(maxlen=50)
+    recent_return: deque[float] = deque(maxlen=50)
+    recent_terms: deque[dict[str, float]] = deque(maxlen=50)
+    bar = tqdm(total=cfg.steps, initial=prog.step, disable=not progress, unit="step", dynamic_ncols=True)
+    timing = {"collect_s": 0.0, "act_s": 0.0, "update_s": 0.0, "steps": 0}
+    t_start, step_start = time.perf_counter(), prog.step
+    while prog.step < cfg.steps:
+        # collect
+        t0 = time.perf_counter()
+        agent.progress = prog.step / cfg.steps
+        collector.set_progress(prog.step)
+        ro, episodes = collector.collect(agent, rng)
+        for ret, succ in episodes:
+            recent_return.append(ret)
+            recent_success.append(succ)
+        recent_terms.extend(collector.term_sums)
+        prog.step += ro.T * ro.N
+        # update
+        t1 = time.perf_counter()
+        torch.set_num_threads(update_threads)
+        metrics = agent.update(ro)
+        torch.set_num_threads(1)
+        t2 = time.perf_counter()
+        timing["collect_s"] += t1 - t0
+        timing["update_s"] += t2 - t1
+        timing["act_s"] = collector.act_s
+        timing["steps"] = prog.step - step_start
+        sps = (prog.step - step_start) / (time.perf_counter() - t_start)
+        metrics.update(
+            steps_per_s=sps,
+            collect_s=timing["collect_s"],
+            act_s=timing["act_s"],
+            update_s=timing["update_s"],
+            recent_success=float(np.mean(recent_success)) if recent_success else 0.0,
+            recent_return=float(np.mean(recent_return)) if recent_return else 0.0,
+            reset_failures=collector.reset_failures,
+        )
+        if recent_terms:  # per-term episode sums of the training reward (Isaac Lab's Episode_Reward/<term>)
+            for name in recent_terms[-1]:
+                metrics[f"reward/{name}"] = float(np.mean([t.get(name, 0.0) for t in recent_terms]))
+        log.scalars(prog.step, metrics)
+        bar.update(ro.T * ro.N)
+        bar.set_postfix(sps=f"{sps:.0f}", success=f"{metrics['recent_success']:.2f}", refresh=False)
+        # evaluate, checkpoint
+        if prog.step >= prog.next_eval and prog.step < cfg.steps:
+            _evaluate(agent, cfg, log, prog.step, cfg.eval_episodes)
+            prog.next_eval += cfg.eval_every
+        if prog.step >= prog.next_ckpt and prog.step < cfg.steps:
+            prog.next_ckpt += cfg.checkpoint_every
+            ckpts.save(prog.step, _state(agent, rng, prog))
+    bar.close()
+    return timing
+
+
+def _summary(prog: _Progress, final: dict, timing: dict, reset_failures: int) -> dict:
+    """``eval.json``: the final evaluation and where the time went."""
+    busy = timing["collect_s"] + timing["update_s"]
+    return {
+        "step": prog.step,
+        "resumed_from": prog.resumed_from,
+        "tasks": final,
+        "success_rate": float(np.mean([r["success_rate"] for r in final.values()])),
+        "mean_return": float(np.mean([r["mean_return"] for r in final.values()])),
+        "normalized_score": float(np.mean([r["normalized_score"] for r in final.values()])),
+        "wall_s": round(busy, 2),
+        "collect_s": round(timing["collect_s"], 2),
+        "act_and_plan_s": round(timing["act_s"], 2),
+        "update_s": round(timing["update_s"], 2),
+        "steps_per_s": round(timing["steps"] / max(busy, 1e-9), 1),
+        "reset_failures": reset_failures,
+    }
 
 
 def _evaluate(agent, cfg: TrainConfig, log: RunLogger, step: int, episodes: int, video: Path | None = None) -> dict:
@@ -272,7 +321,7 @@ def _evaluate(agent, cfg: TrainConfig, log: RunLogger, step: int, episodes: int,
             cfg.robot,
             episodes,
             cfg.obs,
-            {"randomisation": cfg.randomisation},
+            cfg.env_settings,
             video=video if k == 0 else None,
         )
         results[task] = res
@@ -281,14 +330,14 @@ def _evaluate(agent, cfg: TrainConfig, log: RunLogger, step: int, episodes: int,
     return results
 
 
-def _state(agent, rng, step: int, next_eval: int, next_ckpt: int, resets: int, resumed_from: list[int]) -> dict:
+def _state(agent, rng, prog: _Progress) -> dict:
     return {
-        "resumed_from": resumed_from,
+        "resumed_from": prog.resumed_from,
         "agent": agent.state_dict(),
-        "step": step,
-        "next_eval": next_eval,
-        "next_ckpt": next_ckpt,
-        "resets": resets,
+        "step": prog.step,
+        "next_eval": prog.next_eval,
+        "next_ckpt": prog.next_ckpt,
+        "resets": prog.resets,
         "rng": capture_rng(),
         "trainer_rng": rng.bit_generator.state,
     }
@@ -298,8 +347,10 @@ def load_run(run_dir: Path) -> tuple[TrainConfig, Any]:
     """The config and the agent (newest checkpoint) of a run directory."""
     raw = load_config(run_dir)
     cfg = TrainConfig(**raw)
-    env = make_env(cfg.tasks[0], cfg.robot, obs_mode=cfg.obs)
-    agent = make_agent(cfg.agent, env.observation_space, env.action_space.shape[0], len(TASK_ORDER), cfg.agent_config)
+    env = make_env(cfg.tasks[0], cfg.robot, obs_mode=cfg.obs, **cfg.env_settings)
+    agent = make_agent(
+        cfg.agent, env.observation_space, env.action_space.shape[0], len(TASK_ORDER), config=cfg.agent_settings
+    )
     env.close()
     state = CheckpointManager(run_dir / "checkpoints").load_latest()
     if state is None:

@@ -1,0 +1,65 @@
+"""The agent interface the trainer relies on, and the validated base of every agent's config.
+
+An agent acts for a batch of envs and learns from the rollouts it is given; the trainer never looks
+inside it. To add one: subclass ``AgentConfig`` (a frozen dataclass, a docstring per field, ``bounds`` /
+``choices`` for its ranges), write a class satisfying ``Agent``, and register both in
+``kgm3po.agents.registry.AGENTS`` (README, "Adding an agent").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+
+from kgm3po.agents.rollout import Rollout
+from kgm3po.settings import Bounds, validate
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Settings every agent has. Construction validates every field's type and range (one-line errors)."""
+
+    rollout: int = 64
+    """Steps per env per update (T)."""
+    gamma: float = 0.99
+    """Discount."""
+
+    bounds: ClassVar[Bounds] = {"rollout": (1, None), "gamma": (0.0, 1.0)}
+    """Inclusive ranges of numeric fields (subclasses extend it)."""
+    choices: ClassVar[dict[str, tuple[Any, ...]]] = {}
+    """Allowed values of enumerated fields."""
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+@runtime_checkable
+class Agent(Protocol):
+    """What the trainer calls. ``collector`` says who steps the envs: ``"vector"`` (the trainer's vector env)
+    or ``"ray"`` (Ray actors holding copies of the policy, which then also needs ``policy_state`` /
+    ``load_policy_state``)."""
+
+    name: str
+    collector: Literal["vector", "ray"]
+    cfg: AgentConfig
+    progress: float
+    """Fraction of the env-step budget done, set by the trainer before each collection (for schedules)."""
+
+    def act(
+        self, obs: dict[str, torch.Tensor], deterministic: bool = False, rng: np.random.Generator | None = None
+    ) -> tuple[np.ndarray, dict[str, torch.Tensor]]:
+        """Actions for a batch (clipped to the action space) and what ``update`` needs of them (log-probs …)."""
+        ...
+
+    def update(self, ro: Rollout) -> dict[str, float]:
+        """Learn from one rollout; returns scalar metrics for the logs."""
+        ...
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to resume: networks, optimisers, running scales."""
+        ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
