@@ -189,9 +189,9 @@ def _apply(cfg: Any, flat: dict[str, Any], prefix: str, what: str) -> Any:
         return cfg
     try:
         return dataclasses.replace(cfg, **changes)
-    except SettingError:
-        raise
-    except (TypeError, ValueError) as exc:  # a config's own __post_init__ check
+    except SettingError as exc:  # ``validate`` in the config's own __post_init__: keys relative to it
+        raise SettingError(prefix + str(exc)) from None
+    except (TypeError, ValueError) as exc:  # another check of the config's own
         raise SettingError(str(exc).splitlines()[0]) from None
 
 

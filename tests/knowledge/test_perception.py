@@ -64,15 +64,18 @@ def _teleport(env, body, delta):
 
 def test_moved_cube_is_tracked_at_once(cube_env):
     env = cube_env
-    env.reset(seed=3)
-    name, body = _target(env)
-    src: PerceptionSource = env.kg.source
-    iid = src.instances.index(name)
-    before = src.beliefs[name].box.centre.copy()
-    _teleport(env, body, np.array([0.03, -0.02, 0.0]))
-    frame = env.sim.render(env._wrist, depth=True, segmentation="objects")
-    if (frame.segmentation == iid).sum() < 10:
-        pytest.skip("target out of the wrist view for this seed")
+    for seed in range(3, 40):  # the first seed whose moved target is still in the wrist view
+        env.reset(seed=seed)
+        name, body = _target(env)
+        src: PerceptionSource = env.kg.source
+        iid = src.instances.index(name)
+        before = src.beliefs[name].box.centre.copy()
+        _teleport(env, body, np.array([0.03, -0.02, 0.0]))
+        frame = env.sim.render(env._wrist, depth=True, segmentation="objects")
+        if (frame.segmentation == iid).sum() >= 10:
+            break
+    else:
+        pytest.fail("no seed in 3..39 keeps the moved target in the wrist view")
     src.step(frame, 1, refresh=False)
     assert src.beliefs[name].moved
     shift = src.beliefs[name].box.centre - before

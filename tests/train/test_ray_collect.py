@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import psutil
 import pytest
+import ray
 import torch
 
 from kgm3po.agents import make_agent
@@ -22,28 +23,30 @@ from kgm3po.envs.registry import make_env
 from kgm3po.tasks import TASK_ORDER
 from kgm3po.train.trainer import TrainConfig
 
-ray = pytest.importorskip("ray")
-
 RAY_MARKERS = ("raylet", "gcs_server", "ray::", "default_worker", "plasma", "site-packages/ray/")
 
 
-def _ray_procs() -> dict[int, str]:
-    """pid -> command line of every running Ray process (servers, workers, actors, monitors)."""
+def _ray_procs(session: int | None = None) -> dict[int, str]:
+    """pid -> command line of every Ray process (servers, workers, actors, monitors) in the process session
+    ``session`` (default: this test's), so another job's Ray on the same machine is not counted."""
+    sid = os.getsid(0) if session is None else session
     out = {}
     for p in psutil.process_iter(["pid", "name", "cmdline"]):
         try:
             text = f"{p.info['name'] or ''} {' '.join(p.info['cmdline'] or [])}"
-        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            if os.getsid(p.info["pid"]) != sid:
+                continue
+        except (psutil.NoSuchProcess, psutil.AccessDenied, ProcessLookupError, PermissionError):
             continue
         if any(m in text for m in RAY_MARKERS):
             out[p.info["pid"]] = text[:200]
     return out
 
 
-def _assert_no_new_ray_procs(before: dict[int, str], wait_s: float = 10.0) -> None:
+def _assert_no_new_ray_procs(before: dict[int, str], wait_s: float = 10.0, session: int | None = None) -> None:
     deadline = time.time() + wait_s
     while True:
-        left = {pid: cmd for pid, cmd in _ray_procs().items() if pid not in before}
+        left = {pid: cmd for pid, cmd in _ray_procs(session).items() if pid not in before}
         if not left or time.time() > deadline:
             break
         time.sleep(0.2)
@@ -148,7 +151,6 @@ def test_cli_trains_resumes_and_leaves_no_ray_processes(tmp_path: Path):
 
 @pytest.mark.slow
 def test_ctrl_c_during_training_leaves_no_ray_processes(tmp_path: Path):
-    before = _ray_procs()
     run = tmp_path / "run"
     cmd = [sys.executable, "-m", "kgm3po.cli.main", "train", "--agent", "impala", "--num-envs", "2"]
     cmd += ["--set", "rollout=8", "--steps", "1000000", "--no-video", "--update-threads", "1", "--out", str(run)]
@@ -161,4 +163,4 @@ def test_ctrl_c_during_training_leaves_no_ray_processes(tmp_path: Path):
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole foreground group, Ray's processes included
     _, err = proc.communicate(timeout=60)
     assert proc.returncode != 0 and "KeyboardInterrupt" in err
-    _assert_no_new_ray_procs(before)
+    _assert_no_new_ray_procs({}, session=proc.pid)  # the run's own session: nothing of it may be left

@@ -66,8 +66,6 @@ def test_resume_after_sigkill_and_corrupted_checkpoint(tmp_path: Path):
         "train",
         "--agent",
         "kg-m3po",
-        "--steps",
-        "160",
         "--eval-every",
         "1000",
         "--checkpoint-every",
@@ -79,8 +77,11 @@ def test_resume_after_sigkill_and_corrupted_checkpoint(tmp_path: Path):
         str(run),
         *TINY,
     ]
+    # a budget the run cannot reach before the kill, so the kill never races the end of the run
     proc = subprocess.Popen(
-        [sys.executable, "-m", "kgm3po.cli.main", *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        [sys.executable, "-m", "kgm3po.cli.main", *args, "--steps", "1000000"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     ckpts = run / "checkpoints"
     deadline = time.time() + 300
@@ -89,15 +90,18 @@ def test_resume_after_sigkill_and_corrupted_checkpoint(tmp_path: Path):
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     saved = sorted(int(p.stem.split("_")[1]) for p in ckpts.glob("ckpt_*.pt"))
-    assert saved and saved[-1] < 160, "the run finished before it could be killed"
-    assert not list(ckpts.glob("*.tmp*")) or True  # a kill mid-write may leave a temp file; it is ignored
+    assert saved, "no checkpoint before the kill"
+    end = saved[-1] + 32
+    args += ["--steps", str(end)]
+    # a kill mid-write can leave a partial temp file: resume must ignore it
+    (ckpts / f".ckpt_{end}.pt.k1ll3d.tmp").write_bytes(b"partial")
     # resuming with another config is refused
     bad = kgm3po(*[a if a != "kg-m3po" else "m3po" for a in args], "--resume", check=False)
     assert bad.returncode == 2 and "agent" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
     kgm3po(*args, "--resume")
     summary = json.loads((run / "eval.json").read_text())
-    assert summary["step"] == 160 and summary["resumed_from"] == [saved[-1]]  # lost < one checkpoint interval
-    assert json.loads((run / "config.json").read_text())["steps"] == 160
+    assert summary["step"] == end and summary["resumed_from"] == [saved[-1]]  # lost < one checkpoint interval
+    assert json.loads((run / "config.json").read_text())["steps"] == end
     # a corrupted newest checkpoint gives one clear line naming the file
     newest = sorted(ckpts.glob("ckpt_*.pt"))[-1]
     newest.write_bytes(newest.read_bytes()[:1000])

@@ -1,0 +1,35 @@
+"""Behaviour kept: a tiny KG-M3PO run gives the metrics.csv that the code before the config / trainer
+refactor gave for the same seed (``tests/data/kg-m3po-tiny-metrics.csv``)."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+GOLDEN = Path(__file__).parent.parent / "data" / "kg-m3po-tiny-metrics.csv"
+ARGS = [
+    "train", "--agent", "kg-m3po", "--steps", "128", "--num-envs", "2", "--workers", "0", "--eval-every", "64",
+    "--eval-episodes", "2", "--final-eval-episodes", "2", "--checkpoint-every", "64", "--no-video",
+    "--set", "rollout=8", "--set", "size=tiny", "--update-threads", "1",
+]  # fmt: skip
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    return list(csv.DictReader(path.open()))
+
+
+def test_tiny_run_metrics_match_the_recorded_ones(tmp_path: Path):
+    run = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "kgm3po.cli.main", *ARGS, "--out", str(run)],
+                          capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got, want = _rows(run / "metrics.csv"), _rows(GOLDEN)
+    assert [r["step"] for r in got] == [r["step"] for r in want]
+    for key in ("success", "normalized_score", "seed", "task"):
+        assert [r[key] for r in got] == [r[key] for r in want], key
+    # float returns: equal here; the tolerance only absorbs another CPU's rounding in the convolutions
+    np.testing.assert_allclose([float(r["return"]) for r in got], [float(r["return"]) for r in want], rtol=1e-3)
