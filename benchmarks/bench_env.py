@@ -1,4 +1,4 @@
-"""Env-step throughput of the batched vector env (DESIGN §10), written to benchmarks/results/.
+"""Env-step throughput of the batched vector env (docs/architecture.md §11), written to benchmarks/results/.
 
     python benchmarks/bench_env.py            # the BENCHMARKS.md table
     python benchmarks/bench_env.py --quick    # one configuration

@@ -1,4 +1,4 @@
-"""Scene-graph cost and quality (issue 4 / DESIGN §5, §10), written to benchmarks/results/.
+"""Scene-graph cost and quality (docs/architecture.md §5, §11), written to benchmarks/results/.
 
     python benchmarks/bench_kg.py               # throughput, split and quality (about 10 minutes on 2 cores)
     python benchmarks/bench_kg.py --no-quality  # throughput and split only

@@ -1,4 +1,4 @@
-"""Learning benchmarks (not tests): long ``kgm3po train`` runs, their curves and DESIGN §9 figures.
+"""Learning benchmarks (not tests): long ``kgm3po train`` runs, their curves and docs/architecture.md §9 figures.
 
     python benchmarks/bench_learning.py pick-cube       # KG-M3PO, pick-cube / Franka, 1M env steps (issue 5)
     python benchmarks/bench_learning.py po-pick         # KG-M3PO vs M3PO, po-pick / Franka, 500k each (issue 5)

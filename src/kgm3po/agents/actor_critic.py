@@ -1,7 +1,7 @@
 """The model-free actor-critic of PPO and IMPALA on the shared encoder, plus their shared pieces.
 
 ``s = ObservationEncoder(obs)`` (image CNN, scene-graph GNN when the obs has a graph, text, normalised
-proprio), then the task — a one-hot concatenated to ``s`` (MT-PPO, DESIGN §8) or a learned embedding
+proprio), then the task — a one-hot concatenated to ``s`` (MT-PPO, docs/architecture.md §8) or a learned embedding
 (IMPALA) — then a policy head ``N(tanh(mu(x)), exp(log_std))`` and a value head ``V(x)``, both MLPs on the same
 ``x = [s ‖ task]``, so the policy and value losses both reach the encoder (and the GNN).
 """

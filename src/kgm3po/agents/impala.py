@@ -3,8 +3,8 @@
 Ray actors (``kgm3po.train.ray_collect``) step their own envs with copies of the policy and return unrolls
 with the behaviour policy's log-probabilities; this learner batches unrolls from every actor and takes one
 gradient step on them, with V-trace targets ``vs`` and importance-weighted policy-gradient advantages
-``ρ_t (r_t + γ vs_{t+1} - V(x_t))``. Multi-task through a learned task embedding (DESIGN: "M3PO, TD-MPC2 and
-IMPALA use task embeddings") on the shared encoder; the policy is the Gaussian head of ``ActorCritic``.
+``ρ_t (r_t + γ vs_{t+1} - V(x_t))``. Multi-task through a learned task embedding (docs/architecture.md §8) on
+the shared encoder; the policy is the Gaussian head of ``ActorCritic``.
 
 Defaults and their sources:
 

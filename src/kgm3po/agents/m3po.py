@@ -1,4 +1,4 @@
-"""M3PO and KG-M3PO (DESIGN §7).
+"""M3PO and KG-M3PO (docs/architecture.md §7).
 
 From the M3PO paper (Narendra, Makarov, Panov, 2025; public description only, no official code): an implicit
 world model (no observation reconstruction), hybrid exploration combining model-based planning with a
@@ -15,7 +15,7 @@ see the clamped action); the bonus
 divided by a running scale, clipped to [0, b_max] and added with weight beta (annealed to 0) to the reward of
 the policy's advantages only; losses = PPO clipped surrogate on GAE advantages (dual-clipped: with planner
 actions in the rollout the ratio of a negative-advantage sample is bounded by ``dual_clip``, so "the clipped
-ratio bounds the update" of DESIGN §7 holds for off-policy actions too) + value (two-hot CE against
+ratio bounds the update" of docs/architecture.md §7 holds for off-policy actions too) + value (two-hot CE against
 GAE returns) - entropy + world-model losses (multi-step latent consistency with rho-discount, reward CE), all
 back-propagated into the shared encoder — and so, for KG-M3PO (``obs="camera+kg"``), into the scene-graph GNN.
 Minibatches are whole env sequences, so the multi-step losses see consecutive steps.
@@ -43,12 +43,9 @@ from kgm3po.settings import Bounds
 
 @dataclass(frozen=True)
 class M3POConfig(AgentConfig):
-    """Hyperparameters (PPO part as this project's PPO baseline, world-model weights from TD-MPC2).
-
-    The discount, GAE λ, rollout length and update count are those of ``PPOConfig`` (γ 0.8 and λ 0.9 from
-    ManiSkill3's PPO baseline, 4 epochs × 8 minibatches), not DESIGN §7's GAE(0.99, 0.95): with 24-48-step
-    episodes and 0.99, KG-M3PO scored 0 on pick-cube at every evaluation to 550k env steps, with these
-    settings it reached 0.85 at 300k (0.86 over 50 episodes at 350k; BENCHMARKS.md, sessions 9 and 10)."""
+    """Hyperparameters: the PPO part as this project's PPO baseline (γ 0.8, λ 0.9, 4 epochs × 8 minibatches,
+    for 24-48-step episodes on 2 cores), the world-model weights from TD-MPC2. Why γ 0.8 and not the
+    reference's 0.99: docs/architecture.md §7; the runs behind it: BENCHMARKS.md."""
 
     size: str = "small"
     """World-model size preset: tiny, small, medium, base."""
@@ -61,21 +58,18 @@ class M3POConfig(AgentConfig):
     """PPO ratio clip."""
     dual_clip: float = 3.0
     """Lower bound ``dual_clip * A`` of the surrogate where the advantage is negative (dual-clip PPO, Ye et al.
-    2020; 0 switches it off). Planner actions lie in the policy's tails, where a small policy change makes
-    the ratio huge; the standard clip leaves ``ratio * A`` unbounded for ``A < 0``, and without this bound
-    the surrogate reached 1e5-1e6 and the gradient norm 1e7-1e8 while the planner acted (BENCHMARKS.md)."""
+    2020; 0 switches it off): planner actions lie in the policy's tails, where the plain clip leaves
+    ``ratio * A`` unbounded for ``A < 0`` (BENCHMARKS.md)."""
     epochs: int = 4
-    """Passes over each rollout. At 2 epochs × 4 minibatches (half the update time) state PPO reached 0.52 on
-    pick-cube at 300k against 0.92 with 4 × 8 (BENCHMARKS.md, session 9)."""
+    """Passes over each rollout (fewer halve the update time but learned less per env step: BENCHMARKS.md)."""
     minibatches: int = 8
     """Minibatches per pass (split by env, so each holds whole sequences)."""
     lr: float = 3e-4
     """Initial learning rate."""
     desired_kl: float = 0.0
     """Adaptive learning rate (rsl_rl's schedule) when > 0: after each minibatch the rate is divided by 1.5
-    when the KL between the old and new policy (on policy-sampled actions) exceeds 2x this, multiplied by 1.5
-    when it falls below half. Off by default: with the encoder shared by policy, value and world model, the
-    KL stayed above 0.02 even at lr 1e-5 and a 0.01 target starved learning (BENCHMARKS.md)."""
+    when the KL between the old and new policy exceeds 2x this, multiplied by 1.5 when it falls below half.
+    Off by default: with an encoder shared by policy, value and world model it starved learning."""
     max_grad_norm: float = 0.5
     value_coef: float = 0.5
     entropy_coef: float = 1e-3
@@ -87,16 +81,14 @@ class M3POConfig(AgentConfig):
     p_plan_end: float = 0.0
     """... annealed linearly to this ..."""
     p_plan_fraction: float = 0.1
-    """... over this fraction of the budget. Every KG-M3PO success before session 8 came after the planner
-    stopped; with 0.5 the policy lost the first half of the budget to it (BENCHMARKS.md, sessions 7, 8, 10)."""
+    """... over this fraction of the budget: learning starts once the policy, not the planner, acts
+    (BENCHMARKS.md)."""
     plan: PlannerConfig = field(default_factory=PlannerConfig)
     bonus: bool = True
     """Ablation switch: the |Q_MB - Q_MF| exploration bonus."""
     beta_start: float = 0.01
-    """Weight of the normalised bonus (in [0, bonus_max]) at the start. 0.1 let the bonus (largest where the
-    model is most wrong: far from the data) outweigh the shaping reward (~0.1-0.4 per step): run 4 in
-    BENCHMARKS.md learned to climb away from the cubes (eval score 11 at 50k, 0 at 100k env steps, against
-    98 with 0.01 and 110 with the bonus off at 51k)."""
+    """Weight of the normalised bonus (in [0, bonus_max]) at the start; kept below the shaping reward's scale,
+    since the bonus is largest far from the data (BENCHMARKS.md)."""
     beta_end: float = 0.0
     beta_fraction: float = 0.1
     bonus_max: float = 2.0

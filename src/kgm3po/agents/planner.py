@@ -1,4 +1,4 @@
-"""MPPI in M3PO's latent space with the policy as a prior (DESIGN §7).
+"""MPPI in M3PO's latent space with the policy as a prior (docs/architecture.md §7).
 
 A candidate action sequence of ``horizon`` steps is scored by ``sum_t gamma^t R(z_t, a_t) + gamma^H V(z_H)``
 through the latent dynamics. Each iteration samples Gaussian sequences around the current mean (plus a fixed

@@ -3,13 +3,11 @@
 Defaults from the paper and CleanRL's ``ppo_continuous_action`` / rsl_rl: clipped surrogate (ε 0.2),
 advantage normalisation per minibatch, value loss ×0.5 with optional value clipping, Adam 3e-4 annealed
 linearly to 0, gradient-norm clip 0.5, state-independent log-std, running normalisation of the proprio
-vector. The discount is ManiSkill3's PPO baseline's for its short manipulation episodes, GAE γ 0.8, λ 0.9
-(the paper's and CleanRL's 0.99 / 0.95 are for long control episodes; ours last 24-48 steps, and with 0.99
-PPO never learned pick-cube in 300k-500k steps while 0.8 reached 0.92 from state in 300k: BENCHMARKS.md,
-session 9). Sized for a 2-core CPU: 64 steps × the envs per update, 4 epochs × 8 minibatches (CleanRL:
-2048 steps, 10 epochs × 32 minibatches — too many image-encoder backward passes here; 2 × 4 learned
-pick-cube from state at half the speed). The sampled action is stored unclipped for the log-probability;
-the env gets it clipped to [-1, 1].
+vector. The discount is ManiSkill3's PPO baseline's for short manipulation episodes, GAE γ 0.8, λ 0.9
+(the paper's 0.99 / 0.95 suit long control episodes; ours last 24-48 steps). Sized for a 2-core CPU:
+64 steps × the envs per update, 4 epochs × 8 minibatches (CleanRL: 2048 steps, 10 × 32 — too many
+image-encoder backward passes here). Figures behind both choices: BENCHMARKS.md. The sampled action is
+stored unclipped for the log-probability; the env gets it clipped to [-1, 1].
 """
 
 from __future__ import annotations
@@ -43,8 +41,7 @@ class PPOConfig(AgentConfig):
     """Ratio clip ε."""
     epochs: int = 4
     """Passes over each rollout: 4 (CleanRL 10, rsl_rl 5), because with images the encoder's backward pass
-    dominates a 2-core CPU. With 2 epochs × 4 minibatches (8 Adam steps per 1,024 env steps) the log-std
-    could move by at most ~0.7 in 300k steps, too little for a precise grasp (BENCHMARKS.md, session 8)."""
+    dominates a 2-core CPU; fewer Adam steps left the log-std too slow for a precise grasp (BENCHMARKS.md)."""
     minibatches: int = 8
     lr: float = 3e-4
     anneal_lr: bool = True

@@ -1,4 +1,4 @@
-"""M3PO's implicit world model on the fused state (DESIGN §7): one screen, size presets by name.
+"""M3PO's implicit world model on the fused state (docs/architecture.md §7): one screen, size presets by name.
 
 s  = ObservationEncoder(obs)              image CNN (+ scene-graph GNN) + text + proprio
 e  = task embedding (nn.Embedding, max-norm 1), from the obs's task one-hot

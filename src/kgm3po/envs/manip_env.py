@@ -1,4 +1,4 @@
-"""The Gymnasium env: one task on one robot, with the Dict observation of DESIGN §4."""
+"""The Gymnasium env: one task on one robot, with the Dict observation of docs/architecture.md §4."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Evaluation: rollouts, score calibration, speed measurements, the demo job (DESIGN §9)."""
+"""Evaluation: rollouts, score calibration, speed measurements, the demo job (docs/architecture.md §9)."""
 
 from kgm3po.eval.calibration import load_calibration, normalized_score
 

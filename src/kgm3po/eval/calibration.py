@@ -1,4 +1,4 @@
-"""Score calibration (DESIGN §9): R_rand and R_exp per env, and the normalised score.
+"""Score calibration (docs/architecture.md §9): R_rand and R_exp per env, and the normalised score.
 
     s = clip((R - R_rand) / (R_exp - R_rand), 0, 1) x 1000
 

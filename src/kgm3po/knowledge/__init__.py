@@ -1,4 +1,4 @@
-"""Knowledge stage: perception from RGB-D -> online 3-D scene graph -> relations -> tensors (DESIGN §5)."""
+"""Knowledge stage: perception from RGB-D -> online 3-D scene graph -> relations -> tensors (architecture §5)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Node-box noise for the perception-quality ablation (DESIGN §5), applied to the tensors before encoding.
+"""Node-box noise for the perception-quality ablation (docs/architecture.md §5), applied to the tensors before encoding.
 
 Per node and per step: centre ``+ N(0, (alpha_c * mean_extent)^2)`` per axis, extent ``* (1 + eps)`` with
 ``eps ~ N(0, sigma_e^2)`` per axis, orientation ``R <- exp([w]x) R`` with ``w ~ N(0, sigma_r^2 I_3)`` (a full

@@ -1,4 +1,4 @@
-"""Fixed-shape tensor form of a scene graph (DESIGN §5): ``nodes``, ``mask``, ``edges``, ``goal_node``.
+"""Fixed-shape tensor form of a scene graph (docs/architecture.md §5): ``nodes``, ``mask``, ``edges``, ``goal_node``.
 
 Node feature layout (``F = 19 + D`` for a D-dimensional label embedding; 403 with the default):
 ``centre (3) | extent (3) | rotation 6-D (first two columns of R, 6) | label embedding (D) | visible |

@@ -1,4 +1,4 @@
-"""Models stage (DESIGN §6): image encoder ``f_ψ``, graph encoder ``h_φ``, text projection and the fusion."""
+"""Models stage (architecture §6): image encoder ``f_ψ``, graph encoder ``h_φ``, text projection and the fusion."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Sizes of the observation encoder (DESIGN §6) and the named presets ``small`` / ``default`` / ``large``."""
+"""Sizes of the observation encoder (architecture §6) and the named presets ``small`` / ``default`` / ``large``."""
 
 from __future__ import annotations
 

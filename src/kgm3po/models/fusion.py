@@ -1,4 +1,4 @@
-"""Fused observation encoder ``s_t = [W_I z ‖ W_K q ‖ W_T u ‖ x_prop]`` (DESIGN §6) and numpy → torch helpers."""
+"""Fused observation encoder ``s_t = [W_I z ‖ W_K q ‖ W_T u ‖ x_prop]`` (architecture §6) and numpy → torch helpers."""
 
 from __future__ import annotations
 

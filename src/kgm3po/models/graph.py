@@ -1,4 +1,4 @@
-"""Graph encoder ``h_φ`` (DESIGN §6): relation-typed message passing on the padded scene graph + goal readout.
+"""Graph encoder ``h_φ`` (architecture §6): relation-typed message passing on the padded scene graph + goal readout.
 
 Graphs arrive as dense padded tensors (``nodes`` [B, N, F], ``mask`` [B, N], ``edges`` [B, R, N, N],
 ``goal_node`` [B]; ``kgm3po.knowledge.tensors``) with ``N <= 16``, so message passing is a batched dense

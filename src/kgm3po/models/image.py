@@ -1,4 +1,4 @@
-"""Image encoder ``f_ψ`` (DESIGN §6): a small conv stack for the 64×64 wrist RGB → ``image_dim``."""
+"""Image encoder ``f_ψ`` (docs/architecture.md §6): a small conv stack for the 64×64 wrist RGB → ``image_dim``."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Goal text projection ``W_T`` (DESIGN §6)."""
+"""Goal text projection ``W_T`` (docs/architecture.md §6)."""
 
 from __future__ import annotations
 

@@ -110,10 +110,9 @@ class MujocoBackend:
         """Both fingers hold the object from the side: each touches it with a contact whose normal is at least
         60° away from the approach axis (``GRASP_MAX_NORMAL_COS``).
 
-        Touching alone is not a grasp: a policy pressing both fingertips down on a cube's top face touched it
-        with both fingers (contact normals 0–30° from the approach axis, gripper closed to 2 %) and was paid
-        the grasp events and the holding level for it (BENCHMARKS.md, session 9). The expert's grasps touch
-        the sides (normals ~90° from the axis)."""
+        Touching alone is not a grasp: fingertips pressed down on a cube's top face touch it with both fingers
+        too (normals near the approach axis), and a policy learned to be paid for that (BENCHMARKS.md). The
+        expert's grasps touch the sides (normals ~90° from the axis)."""
         n = self.data.ncon
         if not n:
             return False

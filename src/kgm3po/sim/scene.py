@@ -49,7 +49,7 @@ class SimConfig:
     """Physics and control timing."""
 
     timestep: float = 0.005
-    """Physics step (s); DESIGN allows 0.002-0.005."""
+    """Physics step (s); the design allows 0.002-0.005 (docs/architecture.md §2)."""
     control_hz: float = 10.0
     """Control rate (Hz); substeps per action = 1 / (control_hz * timestep)."""
     camera: CameraConfig = field(default_factory=CameraConfig)

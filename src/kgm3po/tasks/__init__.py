@@ -1,4 +1,4 @@
-"""Tasks: objects, randomisation, success, reward terms and scripted experts (DESIGN §3)."""
+"""Tasks: objects, randomisation, success, reward terms and scripted experts (docs/architecture.md §3)."""
 
 from __future__ import annotations
 

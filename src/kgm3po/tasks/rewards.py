@@ -80,8 +80,7 @@ def action_l2(ctx: RewardContext, params: Mapping[str, float]) -> float:
     """|a_arm|^2: the squared TCP motion command, the last (gripper) entry left out.
 
     The gripper entry is an absolute command (-1 open ... +1 closed), not an effort: penalising its square
-    paid the policy to keep the gripper half closed (command 0), too narrow for a 4 cm cube, so no agent
-    opened it to grasp (BENCHMARKS.md, session 8)."""
+    pays the policy to keep the gripper half closed, too narrow for a 4 cm cube (BENCHMARKS.md)."""
     arm = ctx.action[MOTION]
     return float(np.dot(arm, arm))
 

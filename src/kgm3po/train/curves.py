@@ -1,4 +1,4 @@
-"""Learning curves of run directories (``metrics.csv``) as one PNG, and the per-run figures of DESIGN §9."""
+"""Learning curves of run directories (``metrics.csv``) as one PNG, and the per-run figures (architecture §9)."""
 
 from __future__ import annotations
 

@@ -54,11 +54,10 @@ MUST_MATCH = [
 LEVEL_SHARE = 0.5
 """What the training envs' dense level terms (``proximity`` and ``holding``, equal weights) are worth together
 when held forever at their maximum, as a fraction of the success reward: each weighs
-``LEVEL_SHARE * success * (1 - gamma) / 2`` for the agent's discount ``gamma``. A level term is what gives an
-agent whose critic reads the state or the scene graph a dense signal (a potential difference cancels out of
-its advantage: BENCHMARKS.md, session 6), and keeping the share below 1 keeps hovering at the goal forever
-(time limits bootstrap) worth less than succeeding. So the weights follow the discount: 0.5 each for γ 0.8
-(PPO, M3PO; the weights with which both learned pick-cube, BENCHMARKS.md sessions 9-10), 0.025 each for 0.99."""
+``LEVEL_SHARE * success * (1 - gamma) / 2`` for the agent's discount ``gamma``. A level term gives an agent
+whose critic reads the state or the scene graph a dense signal (a potential difference cancels out of its
+advantage), and a share below 1 keeps hovering at the goal worth less than succeeding. So the weights follow
+the discount: 0.5 each for γ 0.8 (PPO, M3PO), 0.025 each for 0.99 (runs behind it: BENCHMARKS.md)."""
 
 
 def training_reward_weights(gamma: float, tasks: list[str]) -> dict[str, float]:
