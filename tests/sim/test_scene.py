@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from kgm3po.sim import assets
+from kgm3po.sim.controller import set_home
 from kgm3po.sim.robots import robot_spec
 from kgm3po.sim.scene import DOWN_QUAT, SCAN_CAMERAS, WRIST_CAMERA, SceneBuilder
 
@@ -19,7 +20,7 @@ def test_robot_assets_are_installed_files():
 def test_scene_has_robot_cameras_and_instances(robot, dof):
     b = SceneBuilder(robot)
     b.add_box("box", (0.02, 0.02, 0.02), (1, 0, 0, 1))
-    scene = b.compile(np.array([0.45, 0.0, 0.22]), DOWN_QUAT)
+    scene = set_home(b.compile(), np.array([0.45, 0.0, 0.22]), DOWN_QUAT)
     m = scene.model
     assert scene.robot.dof == dof
     for cam in (WRIST_CAMERA, *SCAN_CAMERAS):
@@ -38,7 +39,7 @@ def test_unknown_robot():
 
 def test_unreachable_home_is_reported():
     with pytest.raises(RuntimeError, match="unreachable"):
-        SceneBuilder("ur5e").compile(np.array([2.0, 0.0, 0.2]), DOWN_QUAT)
+        set_home(SceneBuilder("ur5e").compile(), np.array([2.0, 0.0, 0.2]), DOWN_QUAT)
 
 
 def test_axis_angle_round_trip():

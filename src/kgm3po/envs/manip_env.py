@@ -8,10 +8,10 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from kgm3po.envs.extensions import observation_extension
+from kgm3po.envs.extensions import World, observation_extension
 from kgm3po.envs.language import EMBED_DIM, embed
 from kgm3po.sim.backend import MujocoBackend
-from kgm3po.sim.controller import ControllerConfig
+from kgm3po.sim.controller import ControllerConfig, set_home
 from kgm3po.sim.rendering import RENDER_MODES
 from kgm3po.sim.robots import ROBOTS
 from kgm3po.sim.scene import SCAN_CAMERAS, WRIST_CAMERA, CameraConfig, SceneBuilder, SimConfig
@@ -86,7 +86,7 @@ class ManipulationEnv(gym.Env):
         self.render_mode = render_mode
         builder = SceneBuilder(robot, SimConfig(camera=CameraConfig(width=image_size, height=image_size)))
         self.task.build(builder)
-        scene = builder.compile(np.array(self.task.home_tcp_pos), self.task.home_tcp_quat)
+        scene = set_home(builder.compile(), np.array(self.task.home_tcp_pos), self.task.home_tcp_quat)
         self.sim = MujocoBackend(scene, controller)
         self.task.bind(self.sim)
         self.rewards = RewardManager(self.task.reward_terms())
@@ -112,7 +112,9 @@ class ManipulationEnv(gym.Env):
         spaces: dict[str, gym.Space] = {}
         if kg is not None and obs_mode != "camera+kg":
             raise ValueError(f"graph settings (kg=...) need obs_mode='camera+kg', not {obs_mode!r}")
-        self.kg = observation_extension("kg")(self, kg) if obs_mode == "camera+kg" else None
+        self.world = World(self.sim, self.task, self.events.observe)
+        """What an observation extension (the scene graph) may read of this env."""
+        self.kg = observation_extension("kg")(self.world, kg) if obs_mode == "camera+kg" else None
         if obs_mode in ("camera", "camera+kg"):
             spaces["rgb"] = gym.spaces.Box(0, 255, (3, image_size, image_size), np.uint8)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (7,), np.float32)

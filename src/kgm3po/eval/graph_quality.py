@@ -28,7 +28,7 @@ from kgm3po.sim.scene import SCAN_CAMERAS
 def reference_graph(env: Any) -> OnlineGraph:
     """A ground-truth graph on ``env``'s scene, refreshed every step, fed the env's wrist frames."""
     cfg = replace(env.kg.cfg, source="ground_truth", noise="clean", refresh_every=1)
-    return OnlineGraph(env, cfg)
+    return OnlineGraph(env.world, cfg)
 
 
 def evaluate_graph(

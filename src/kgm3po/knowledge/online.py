@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from kgm3po.envs.extensions import World
 from kgm3po.knowledge.boxes import Box
 from kgm3po.knowledge.config import KGConfig, kg_config
 from kgm3po.knowledge.embedding import make_embedder
@@ -33,14 +34,14 @@ class OnlineGraph:
 
     needs_wrist_frame = True
 
-    def __init__(self, env: Any, config: KGConfig | dict | None = None) -> None:
-        self.env = env
+    def __init__(self, world: World, config: KGConfig | dict | None = None) -> None:
+        self.world = world
         self.cfg = cfg = kg_config(config)
         self.noise = noise_preset(cfg.noise)
         kwargs = {"path": cfg.embedder_path} if cfg.embedder_path else {}
         self.embedder = make_embedder(cfg.embedder, **kwargs)
-        self.source = make_source(cfg.source, env, cfg)
-        self.keys = [EE_KEY] + [n for n in env.sim.scene.instances if n != "robot"]
+        self.source = make_source(cfg.source, world, cfg)
+        self.keys = [EE_KEY] + [n for n in world.sim.scene.instances if n != "robot"]
         if len(self.keys) > cfg.n_max:
             raise ValueError(f"the scene has {len(self.keys)} graph nodes but n_max is {cfg.n_max}")
         self.graph = SceneGraph(cfg.n_max)
@@ -59,7 +60,7 @@ class OnlineGraph:
         t0 = time.perf_counter()
         self.last_frame = wrist
         self.rng = np.random.default_rng(rng.integers(2**63))
-        self.objects = self.env.task.scene_objects(self.env.sim)
+        self.objects = self.world.task.scene_objects(self.world.sim)
         self.source.bind_objects(self.objects)
         self.graph = SceneGraph(self.cfg.n_max)
         beliefs = self.source.reset(wrist)
@@ -121,7 +122,7 @@ class OnlineGraph:
         self._query_goal()
 
     def _query_goal(self) -> None:
-        hits = self.graph.find(self.env.task.goal_target) if self.env.task.goal_target else []
+        hits = self.graph.find(self.world.task.goal_target) if self.world.task.goal_target else []
         self.tensors.goal_node[...] = hits[0] if hits else -1
 
     def _refresh(self, new: list[int]) -> None:
@@ -147,7 +148,7 @@ class OnlineGraph:
 
     def _ee_box(self) -> Box:
         """The gripper as a box at the TCP: span = finger opening, yaw of the TCP x axis."""
-        sim = self.env.sim
+        sim = self.world.sim
         site = sim.controller.site
         xmat = sim.data.site_xmat[site]
         box = Box.__new__(Box)  # per-step hot path: the values are finite by construction

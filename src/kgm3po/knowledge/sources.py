@@ -18,6 +18,7 @@ from typing import Any, ClassVar
 import mujoco
 import numpy as np
 
+from kgm3po.envs.extensions import World
 from kgm3po.knowledge.amodal import complete
 from kgm3po.knowledge.boxes import Box, fit_box
 from kgm3po.knowledge.perception import PointFusion, View
@@ -40,9 +41,9 @@ class GraphSource(ABC):
 
     name: ClassVar[str]
 
-    def __init__(self, env: Any, cfg: Any) -> None:
-        self.env, self.cfg = env, cfg
-        scene = env.sim.scene
+    def __init__(self, world: World, cfg: Any) -> None:
+        self.world, self.cfg = world, cfg
+        scene = world.sim.scene
         self.instances: list[str] = list(scene.instances)
         self.ids = {name: i for i, name in enumerate(self.instances)}
         self.robot_id = scene.instance_id("robot")
@@ -77,11 +78,11 @@ class GraphSource(ABC):
 
     def view(self, camera: str, frame: Frame | None = None) -> View:
         """A fusion view of ``camera`` (rendered now unless ``frame`` is given), depth noise applied."""
-        sim = self.env.sim
+        sim = self.world.sim
         cam = sim.model.camera(camera).id
         if frame is None:
             frame = sim.render(cam, rgb=False, depth=True, segmentation="objects")
-            frame.depth = self.env.events.observe("depth", frame.depth)
+            frame.depth = self.world.observe("depth", frame.depth)
         h, w = frame.depth.shape
         fovy = float(sim.model.cam_fovy[cam])
         cached = self._intrinsics.get((cam, w, h))
@@ -96,8 +97,8 @@ class PerceptionSource(GraphSource):
 
     name = "perception"
 
-    def __init__(self, env: Any, cfg: Any) -> None:
-        super().__init__(env, cfg)
+    def __init__(self, world: World, cfg: Any) -> None:
+        super().__init__(world, cfg)
         self.fusion = PointFusion(cfg.perception, ignore=(self.robot_id,))
         self.fitted: dict[str, Box] = {}
         """The box fitted to each cloud (moved with it), before completion."""
@@ -117,11 +118,11 @@ class PerceptionSource(GraphSource):
         self.beliefs = {name: Belief(box, last_seen=0) for name, box in self.fitted.items()}
         self._complete()
         self._visibility(seen.pixels, 0)
-        self.tool, self.opening = self._tool(), self.env.sim.gripper_opening()
+        self.tool, self.opening = self._tool(), self.world.sim.gripper_opening()
         return self.beliefs
 
     def _tool(self) -> np.ndarray:
-        sim = self.env.sim
+        sim = self.world.sim
         return sim.data.site_xpos[sim.controller.site].copy()
 
     def _held(self, tool: np.ndarray) -> str | None:
@@ -129,7 +130,7 @@ class PerceptionSource(GraphSource):
         commanded one) and settled (opening steady since the last step), and the tool point lies inside the
         object's grown box (the nearest such object)."""
         cfg = self.cfg.perception
-        sim = self.env.sim
+        sim = self.world.sim
         ctl = sim.controller
         opening, previous = sim.gripper_opening(), self.opening
         self.opening = opening
@@ -224,9 +225,9 @@ class GroundTruthSource(GraphSource):
 
     name = "ground_truth"
 
-    def __init__(self, env: Any, cfg: Any) -> None:
-        super().__init__(env, cfg)
-        scene = env.sim.scene
+    def __init__(self, world: World, cfg: Any) -> None:
+        super().__init__(world, cfg)
+        scene = world.sim.scene
         model = scene.model
         object_geoms = model.geom_group == 0
         self.geoms = {
@@ -237,7 +238,7 @@ class GroundTruthSource(GraphSource):
         self._anchor: dict[str, np.ndarray] = {}
 
     def _box(self, name: str) -> Box:
-        sim = self.env.sim
+        sim = self.world.sim
         return fit_box(_geom_corners(sim.model, sim.data, self.geoms[name]))
 
     def reset(self, wrist: Frame) -> dict[str, Belief]:
@@ -270,7 +271,7 @@ def register_source(name: str, cls: type[GraphSource]) -> None:
     GRAPH_SOURCES[name] = cls
 
 
-def make_source(name: str, env: Any, cfg: Any) -> GraphSource:
+def make_source(name: str, world: World, cfg: Any) -> GraphSource:
     if name not in GRAPH_SOURCES:
         raise ValueError(f"unknown graph source {name!r}; valid sources: {', '.join(GRAPH_SOURCES)}")
-    return GRAPH_SOURCES[name](env, cfg)
+    return GRAPH_SOURCES[name](world, cfg)

@@ -185,3 +185,9 @@ def solve_home_qpos(scene: Scene, tcp_pos: np.ndarray, tcp_quat: np.ndarray, ite
         j = model.joint(name)
         qpos[j.qposadr[0]] = scene.robot.gripper_open_qpos
     return qpos
+
+
+def set_home(scene: Scene, tcp_pos: np.ndarray, tcp_quat: np.ndarray) -> Scene:
+    """Give a freshly compiled scene its home posture (the arm at the TCP pose, gripper open); returns it."""
+    scene.home_qpos = solve_home_qpos(scene, tcp_pos, tcp_quat)
+    return scene

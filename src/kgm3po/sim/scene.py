@@ -263,8 +263,9 @@ class SceneBuilder:
             self._obstacles.append(name)
 
     # ---------------------------------------------------------------- compile
-    def compile(self, home_tcp_pos: np.ndarray, home_tcp_quat: np.ndarray) -> Scene:
-        """Compile the model and solve the home posture for the given TCP pose."""
+    def compile(self) -> Scene:
+        """Compile the model; ``home_qpos`` is the model's ``qpos0`` until
+        ``kgm3po.sim.controller.set_home(scene, tcp_pos, tcp_quat)`` solves the posture for a TCP pose."""
         model = self.spec.compile()
         robot = _prefixed(self.robot_raw)
         geom_instance = np.full(model.ngeom, -1, dtype=np.int32)
@@ -288,9 +289,6 @@ class SceneBuilder:
             robot_geoms=np.flatnonzero(geom_instance == 1),
             object_bodies={n: model.body(n).id for n in self._instances[2:]},  # after table and robot
         )
-        from kgm3po.sim.controller import solve_home_qpos  # controller needs a compiled scene
-
-        scene.home_qpos = solve_home_qpos(scene, home_tcp_pos, home_tcp_quat)
         return scene
 
 

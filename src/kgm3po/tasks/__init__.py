@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
+from kgm3po.tasks import open_cabinet, pick_cube, pick_place, po_pick, po_pick_place  # noqa: F401 - register
 from kgm3po.tasks.base import SPLITS, Expert, Task, TaskConfig
-from kgm3po.tasks.open_cabinet import OpenCabinet
-from kgm3po.tasks.pick_cube import PickCube
-from kgm3po.tasks.pick_place import PickPlace
-from kgm3po.tasks.po_pick import POPick
-from kgm3po.tasks.po_pick_place import POPickPlace
+from kgm3po.tasks.base import TASKS as _REGISTERED
 
-TASKS: dict[str, type[Task]] = {cls.task_id: cls for cls in (PickCube, PickPlace, OpenCabinet, POPick, POPickPlace)}
+TASKS: dict[str, type[Task]] = dict(sorted(_REGISTERED.items(), key=lambda item: item[1].task_index))
+"""Every task by id, in one-hot order. Each task registers itself where it is defined (it sets ``task_id``
+and ``task_index``); importing its module here is what makes it known."""
 TASK_ORDER = tuple(TASKS)
 """Index order of the ``task_id`` one-hot."""
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
@@ -38,16 +38,9 @@ class ObjectInfo:
     """Subset of ``AFFORDANCES``."""
 
 
-OBJECT_INFO: dict[str, ObjectInfo] = {
-    "table": ObjectInfo("table"),
-    "bin": ObjectInfo("bin", frozenset({"container"})),
-    "wall": ObjectInfo("wall"),
-    "cover": ObjectInfo("cone cover", frozenset({"graspable", "movable", "container"})),
-    "cabinet": ObjectInfo("cabinet", frozenset({"container"})),
-    "drawer": ObjectInfo("drawer", frozenset({"openable", "movable", "container"})),
-    "handle": ObjectInfo("drawer handle", frozenset({"graspable", "movable"})),
-}
-"""Labels and affordances of the shared scene objects, by instance name."""
+TASKS: dict[str, type[Task]] = {}
+"""Every task class by id, filled as each task module is imported (``Task.__init_subclass__``), in the order of
+their ``task_index``: see ``kgm3po.tasks.TASKS``."""
 
 
 @dataclass
@@ -113,7 +106,12 @@ class Task(ABC):
     """Base class of the five tasks (see each subclass's docstring for Task / Randomisation / Success)."""
 
     task_id: ClassVar[str]
-    """CLI / registry name, e.g. ``pick-cube``."""
+    """CLI / registry name, e.g. ``pick-cube``; a class that sets it registers itself in ``TASKS``."""
+    task_index: ClassVar[int]
+    """Position in the ``task_id`` one-hot (fixed per task: trained agents depend on it)."""
+    objects: ClassVar[dict[str, ObjectInfo]] = {"table": ObjectInfo("table")}
+    """Labels and affordances of the instances this task class adds, by instance name; a subclass's entries
+    join those of its bases (``object_info``)."""
     env_name: ClassVar[str]
     """CamelCase name used in env ids, e.g. ``PickCube``."""
     horizon: ClassVar[int]
@@ -122,6 +120,28 @@ class Task(ABC):
     config_cls: ClassVar[type[TaskConfig]] = TaskConfig
     home_tcp_pos: ClassVar[tuple[float, float, float]] = (0.45, 0.0, 0.22)
     home_tcp_quat: ClassVar[np.ndarray] = DOWN_QUAT
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "task_id" in cls.__dict__:
+            if cls.task_id in TASKS and TASKS[cls.task_id] is not cls:
+                raise ValueError(
+                    f"task id {cls.task_id!r} is registered twice ({TASKS[cls.task_id].__name__}, {cls.__name__})"
+                )
+            taken = {t.task_index: t.task_id for t in TASKS.values() if t is not cls}
+            if cls.task_index in taken:
+                raise ValueError(
+                    f"task {cls.task_id!r}: task_index {cls.task_index} is taken by {taken[cls.task_index]!r}"
+                )
+            TASKS[cls.task_id] = cls
+
+    @classmethod
+    def object_info(cls) -> dict[str, ObjectInfo]:
+        """``objects`` of this class and all its bases (the subclass's entry wins)."""
+        out: dict[str, ObjectInfo] = {}
+        for klass in reversed(cls.__mro__):
+            out.update(getattr(klass, "__dict__", {}).get("objects", {}))
+        return out
 
     def __init__(self, config: TaskConfig | None = None) -> None:
         self.config = config or self.config_cls()
@@ -181,7 +201,8 @@ class Task(ABC):
 
     def scene_objects(self, sim: MujocoBackend) -> dict[str, ObjectInfo]:
         """Label and affordances of every scene instance except the robot (labels may change per episode)."""
-        return {name: OBJECT_INFO[name] for name in sim.scene.instances if name != "robot"}
+        info = self.object_info()
+        return {name: info[name] for name in sim.scene.instances if name != "robot"}
 
     def recoloured_geoms(self, sim: MujocoBackend) -> list[int]:
         """Geoms whose colour ``reset`` sets every episode."""

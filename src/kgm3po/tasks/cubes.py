@@ -9,7 +9,7 @@ import numpy as np
 
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.scene import TABLE_CENTRE, TABLE_HALF, SceneBuilder
-from kgm3po.tasks.base import OBJECT_INFO, ObjectInfo, Task, TaskConfig
+from kgm3po.tasks.base import ObjectInfo, Task, TaskConfig
 from kgm3po.tasks.layout import LayoutRegion
 from kgm3po.tasks.palette import ALL_COLOURS, NOVEL_COLOURS, TRAIN_COLOURS
 
@@ -112,7 +112,8 @@ class CubeTask(Task):
     def scene_objects(self, sim: MujocoBackend) -> dict[str, ObjectInfo]:
         cube = frozenset({"graspable", "movable"})
         labels = {n: ObjectInfo(f"{c} cube", cube) for n, c in zip(self.cube_names, self.colours, strict=True)}
-        return {n: labels.get(n) or OBJECT_INFO[n] for n in sim.scene.instances if n != "robot"}
+        info = self.object_info()
+        return {n: labels.get(n) or info[n] for n in sim.scene.instances if n != "robot"}
 
     def cube_region(self, extra_radii: list[float], name: str = "cubes") -> LayoutRegion:
         """Target first, then the other cubes, then objects of ``extra_radii``, in the split's region."""

@@ -16,12 +16,13 @@ Success:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.scene import SceneBuilder
-from kgm3po.tasks.base import Expert, ScriptedExpert, Task, TaskConfig
+from kgm3po.tasks.base import Expert, ObjectInfo, ScriptedExpert, Task, TaskConfig
 from kgm3po.tasks.events import EventTerm, joint_damping, preset_terms
 from kgm3po.tasks.objects import CabinetSpec, add_cabinet, set_fixture_pose
 from kgm3po.tasks.rewards import RewardTerm, default_terms
@@ -47,6 +48,12 @@ class OpenCabinetConfig(TaskConfig):
 class OpenCabinet(Task):
     __doc__ = __doc__
     task_id = "open-cabinet"
+    task_index = 2
+    objects: ClassVar[dict[str, ObjectInfo]] = {
+        "cabinet": ObjectInfo("cabinet", frozenset({"container"})),
+        "drawer": ObjectInfo("drawer", frozenset({"openable", "movable", "container"})),
+        "handle": ObjectInfo("drawer handle", frozenset({"graspable", "movable"})),
+    }
     env_name = "OpenCabinet"
     horizon = 24
     goal_templates = ("open the drawer", "pull the cabinet drawer open", "open the {colour} cabinet's drawer")

@@ -27,6 +27,7 @@ from kgm3po.tasks.skills import CLOSED, Offset, body_yaw, grasp
 class PickCube(CubeTask):
     __doc__ = __doc__
     task_id = "pick-cube"
+    task_index = 0
     env_name = "PickCube"
     horizon = 24
     goal_templates = ("pick up the {colour} cube", "lift the {colour} cube", "grasp the {colour} cube and raise it")

@@ -15,12 +15,13 @@ Success:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.scene import SceneBuilder
-from kgm3po.tasks.base import Expert, ScriptedExpert
+from kgm3po.tasks.base import Expert, ObjectInfo, ScriptedExpert
 from kgm3po.tasks.cubes import CubeTask, CubeTaskConfig
 from kgm3po.tasks.layout import LayoutRegion
 from kgm3po.tasks.objects import BinSpec, add_bin, set_fixture_pose
@@ -38,6 +39,8 @@ class PickPlaceConfig(CubeTaskConfig):
 
 class BinMixin:
     """The bin and its success test, shared with po-pick-place."""
+
+    objects: ClassVar[dict[str, ObjectInfo]] = {"bin": ObjectInfo("bin", frozenset({"container"}))}
 
     bin_spec = BinSpec()
 
@@ -76,6 +79,7 @@ class BinMixin:
 class PickPlace(BinMixin, CubeTask):
     __doc__ = __doc__
     task_id = "pick-place"
+    task_index = 1
     env_name = "PickPlace"
     horizon = 24
     num_cubes = 2

@@ -17,12 +17,13 @@ Success:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.scene import SceneBuilder
-from kgm3po.tasks.base import Expert, ScriptedExpert
+from kgm3po.tasks.base import Expert, ObjectInfo, ScriptedExpert
 from kgm3po.tasks.cubes import CubeTaskConfig
 from kgm3po.tasks.layout import LayoutRegion
 from kgm3po.tasks.objects import add_wall, set_fixture_pose
@@ -45,6 +46,8 @@ class POPickConfig(CubeTaskConfig):
 class POPick(PickCube):
     __doc__ = __doc__
     task_id = "po-pick"
+    task_index = 3
+    objects: ClassVar[dict[str, ObjectInfo]] = {"wall": ObjectInfo("wall")}
     env_name = "POPick"
     horizon = 24
     partially_observable = True

@@ -17,12 +17,13 @@ Success:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.scene import SceneBuilder
-from kgm3po.tasks.base import Expert, ScriptedExpert
+from kgm3po.tasks.base import Expert, ObjectInfo, ScriptedExpert
 from kgm3po.tasks.cubes import CubeTask, off_table
 from kgm3po.tasks.layout import LayoutRegion
 from kgm3po.tasks.objects import CoverSpec, add_cover
@@ -40,6 +41,10 @@ class POPickPlaceConfig(PickPlaceConfig):
 class POPickPlace(BinMixin, CubeTask):
     __doc__ = __doc__
     task_id = "po-pick-place"
+    task_index = 4
+    objects: ClassVar[dict[str, ObjectInfo]] = {
+        "cover": ObjectInfo("cone cover", frozenset({"graspable", "movable", "container"}))
+    }
     env_name = "POPickPlace"
     horizon = 48
     partially_observable = True

@@ -10,8 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.ticker import FuncFormatter
 
-from kgm3po.train.logging import read_metrics
 from kgm3po.train.run_dir import load_config
+from kgm3po.train.run_log import read_metrics
 
 
 def run_label(cfg: dict, task: str) -> str:

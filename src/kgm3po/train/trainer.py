@@ -34,8 +34,8 @@ from kgm3po.tasks import TASK_ORDER, task_class
 from kgm3po.train.checkpoint import CheckpointManager, capture_rng, restore_rng
 from kgm3po.train.collect import VectorCollector
 from kgm3po.train.evaluate import evaluate_agent
-from kgm3po.train.logging import RunLogger
 from kgm3po.train.run_dir import check_resume, load_config, make_run_dir, save_config, write_json
+from kgm3po.train.run_log import RunLogger
 
 MUST_MATCH = [
     "task",

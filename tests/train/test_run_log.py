@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from kgm3po.train.logging import RunLogger, read_metrics
+from kgm3po.train.run_log import RunLogger, read_metrics
 
 HEADER = "step,return,success,normalized_score,seed"
 
