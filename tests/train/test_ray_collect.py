@@ -26,27 +26,49 @@ from kgm3po.train.trainer import TrainConfig
 RAY_MARKERS = ("raylet", "gcs_server", "ray::", "default_worker", "plasma", "site-packages/ray/")
 
 
-def _ray_procs(session: int | None = None) -> dict[int, str]:
-    """pid -> command line of every Ray process (servers, workers, actors, monitors) in the process session
-    ``session`` (default: this test's), so another job's Ray on the same machine is not counted."""
-    sid = os.getsid(0) if session is None else session
+def _is_ray(p: psutil.Process) -> str:
+    try:
+        text = f"{p.name() or ''} {' '.join(p.cmdline() or [])}"
+    except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
+        return ""
+    return text[:200] if any(m in text for m in RAY_MARKERS) else ""
+
+
+def _ray_descendants(root: int) -> dict[int, str]:
+    """pid -> command line of the Ray processes (servers, workers, actors, monitors) below ``root``: only
+    what this test started, whatever other jobs on the machine run."""
+    try:
+        kids = psutil.Process(root).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return {}
+    return {p.pid: text for p in kids if (text := _is_ray(p))}
+
+
+def _ray_procs_of_session(sid: int) -> dict[int, str]:
+    """The Ray processes of one process session (a command started with ``start_new_session``)."""
     out = {}
-    for p in psutil.process_iter(["pid", "name", "cmdline"]):
+    for p in psutil.process_iter():
         try:
-            text = f"{p.info['name'] or ''} {' '.join(p.info['cmdline'] or [])}"
-            if os.getsid(p.info["pid"]) != sid:
+            if os.getsid(p.pid) != sid:
                 continue
-        except (psutil.NoSuchProcess, psutil.AccessDenied, ProcessLookupError, PermissionError):
+        except (ProcessLookupError, PermissionError):
             continue
-        if any(m in text for m in RAY_MARKERS):
-            out[p.info["pid"]] = text[:200]
+        if text := _is_ray(p):
+            out[p.pid] = text
     return out
 
 
-def _assert_no_new_ray_procs(before: dict[int, str], wait_s: float = 10.0, session: int | None = None) -> None:
+def _assert_gone(procs: dict[int, str], wait_s: float = 10.0) -> None:
+    """Every process of ``procs`` has exited (zombies waiting for their parent count as exited)."""
     deadline = time.time() + wait_s
     while True:
-        left = {pid: cmd for pid, cmd in _ray_procs(session).items() if pid not in before}
+        left = {}
+        for pid, cmd in procs.items():
+            try:
+                if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+                    left[pid] = cmd
+            except psutil.NoSuchProcess:
+                pass
         if not left or time.time() > deadline:
             break
         time.sleep(0.2)
@@ -57,7 +79,6 @@ def test_two_actors_collect_interleaved_tasks_and_shut_down():
     from kgm3po.train.ray_collect import RayCollector
 
     assert not ray.is_initialized()
-    before = _ray_procs()
     torch.set_num_threads(1)
     cfg = TrainConfig(task="all", agent="impala", obs="camera", num_envs=4, agent_config={"rollout": 8})
     env = make_env(cfg.tasks[0], cfg.robot, obs_mode=cfg.obs)
@@ -68,6 +89,8 @@ def test_two_actors_collect_interleaved_tasks_and_shut_down():
     try:
         assert ray.is_initialized()
         ro, _ = col.collect(agent, rng)
+        ours = _ray_descendants(os.getpid())
+        assert ours, "no Ray process found below this test"
         assert (ro.T, ro.N) == (8, 4) and ro.extras["version"].eq(0).all()
         # actor 0 holds envs 0-1, actor 1 envs 2-3: the tasks interleave as in the trainer's vector env
         assert ro.obs["task_id"][0].argmax(-1).tolist() == [0, 1, 2, 3]
@@ -92,7 +115,7 @@ def test_two_actors_collect_interleaved_tasks_and_shut_down():
         col.close()
     col.close()  # idempotent
     assert not ray.is_initialized()
-    _assert_no_new_ray_procs(before)
+    _assert_gone(ours)
 
 
 def test_envs_must_split_evenly_over_the_actors():
@@ -101,15 +124,24 @@ def test_envs_must_split_evenly_over_the_actors():
     assert not ray.is_initialized()
 
 
-def _train(*args: str) -> subprocess.CompletedProcess:
+def _train(tmp_path: Path, *args: str) -> dict[int, str]:
+    """Run ``kgm3po train`` to the end, watching its process tree; returns the Ray processes it started."""
     cmd = [sys.executable, "-m", "kgm3po.cli.main", "train", "--agent", "impala", "--obs", "camera+kg", *args]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return proc
+    err = tmp_path / "stderr.txt"
+    with err.open("w") as f:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=f)
+        seen: dict[int, str] = {}
+        deadline = time.time() + 600
+        while proc.poll() is None and time.time() < deadline:
+            seen.update(_ray_descendants(proc.pid))
+            time.sleep(0.2)
+        proc.wait(timeout=60)
+    assert proc.returncode == 0, err.read_text()[-3000:]
+    assert seen, "the run started no Ray process"
+    return seen
 
 
 def test_cli_trains_resumes_and_leaves_no_ray_processes(tmp_path: Path):
-    before = _ray_procs()
     run = tmp_path / "impala"
     common = [
         "--num-envs",
@@ -132,7 +164,7 @@ def test_cli_trains_resumes_and_leaves_no_ray_processes(tmp_path: Path):
         "--out",
         str(run),
     ]
-    _train("--steps", "64", *common)
+    started = _train(tmp_path, "--steps", "64", *common)
     for name in ("config.json", "metrics.csv", "eval.json"):
         assert (run / name).is_file(), name
     assert sorted(p.name for p in (run / "checkpoints").glob("ckpt_*.pt")) == [
@@ -140,13 +172,13 @@ def test_cli_trains_resumes_and_leaves_no_ray_processes(tmp_path: Path):
         "ckpt_0000000064.pt",
     ]
     assert json.loads((run / "eval.json").read_text())["step"] == 64
-    _assert_no_new_ray_procs(before)
-    _train("--steps", "96", "--resume", *common)
+    _assert_gone(started)
+    started = _train(tmp_path, "--steps", "96", "--resume", *common)
     summary = json.loads((run / "eval.json").read_text())
     assert summary["step"] == 96 and summary["resumed_from"] == [64]
     rows = list(csv.DictReader((run / "metrics.csv").open()))
     assert [r["step"] for r in rows] == ["32", "64", "80", "96"]
-    _assert_no_new_ray_procs(before)
+    _assert_gone(started)
 
 
 @pytest.mark.slow
@@ -163,4 +195,5 @@ def test_ctrl_c_during_training_leaves_no_ray_processes(tmp_path: Path):
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole foreground group, Ray's processes included
     _, err = proc.communicate(timeout=60)
     assert proc.returncode != 0 and "KeyboardInterrupt" in err
-    _assert_no_new_ray_procs({}, session=proc.pid)  # the run's own session: nothing of it may be left
+    left = _ray_procs_of_session(proc.pid)  # the run's own session: nothing of it may be left
+    _assert_gone(left)

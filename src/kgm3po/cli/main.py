@@ -35,6 +35,19 @@ def _choice(kind: str, valid: list[str] | tuple[str, ...]):
     return parse
 
 
+def _list(kind: str, valid: list[str]):
+    def parse(value: str) -> list[str]:
+        items = [v.strip() for v in value.split(",") if v.strip()]
+        bad = [v for v in items if v not in valid]
+        if bad or not items:
+            raise argparse.ArgumentTypeError(
+                f"unknown {kind} {', '.join(bad) or value!r}; valid {kind}s: {', '.join(valid)}"
+            )
+        return items
+
+    return parse
+
+
 def _seed(value: str) -> int:
     try:
         n = int(value)
@@ -85,6 +98,17 @@ def _graph_args(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--source", type=_choice("graph source", list(GRAPH_SOURCES)), default="perception")
     p.add_argument("--noise", type=_choice("graph noise preset", list(NOISE_PRESETS)), default="clean")
+
+
+def _kg_flags(p: argparse.ArgumentParser) -> None:
+    from kgm3po.knowledge import GRAPH_SOURCES, NOISE_PRESETS
+
+    p.add_argument(
+        "--kg-source", type=_choice("graph source", list(GRAPH_SOURCES)), default=None, help="= --set kg.source=…"
+    )
+    p.add_argument(
+        "--kg-noise", type=_choice("graph noise preset", list(NOISE_PRESETS)), default=None, help="= --set kg.noise=…"
+    )
 
 
 def _env_kwargs(args: argparse.Namespace) -> dict:
@@ -196,6 +220,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="TERM=W",
         help="training envs' reward-term weight, e.g. collision=-0.05 (evaluation keeps the task's weights)",
     )
+    tr.add_argument(
+        "--split", type=_choice("split", list(SPLITS)), default="train", help="split of training and evaluation"
+    )
+    _kg_flags(tr)
     tr.add_argument("--no-video", action="store_true")
     tr.add_argument("--update-threads", type=int, default=0, help="torch threads in updates (0: one per core)")
     tr.add_argument("--ray-address", default=None, help="impala: the Ray cluster to join (default: a local one)")
@@ -204,7 +232,33 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("eval", help="evaluate a run's newest checkpoint (deterministic policy)")
     ev.add_argument("--run", type=Path, required=True)
     ev.add_argument("--episodes", type=_positive("--episodes"), default=50)
+    ev.add_argument(
+        "--split",
+        type=_choice("split", list(SPLITS)),
+        default=None,
+        help="evaluate on this split (default: the run's; novel = the generalisation test)",
+    )
     ev.add_argument("--json", action="store_true")
+
+    from kgm3po.train.plans import BUDGETS, PLANS
+
+    rp = sub.add_parser("reproduce", help="run the missing and partial runs of a named plan (Ray tasks, resumable)")
+    rp.add_argument("plan", type=_choice("plan", list(PLANS)), help=f"one of {', '.join(PLANS)}")
+    rp.add_argument("--budget", type=_choice("budget", list(BUDGETS)), default="cpu", help="smoke, cpu or paper")
+    rp.add_argument("--seeds", type=_positive("--seeds"), default=3, help="seeds 0..N-1")
+    rp.add_argument("--robot", type=_choice("robot", list(ROBOTS)), default="franka")
+    rp.add_argument("--tasks", type=_list("task", [*TASKS, "all"]), default=None, help="comma-separated filter")
+    rp.add_argument("--agents", type=_list("agent", list(AGENTS)), default=None, help="comma-separated filter")
+    rp.add_argument("--out", type=Path, default=Path("runs/reproduce"), help="where the run directories go")
+    rp.add_argument("--dry-run", action="store_true", help="print the grid, each run's state and core-hours")
+    rp.add_argument("--ray-address", default=None, help="a Ray cluster to run on (default: a local instance)")
+    rp.add_argument("--max-parallel", type=_positive("--max-parallel"), default=None, help="runs at once")
+
+    rep = sub.add_parser("report", help="the reference's tables and curves from run directories or compact results")
+    rep.add_argument("runs", type=Path, nargs="+", help="run directories, or folders holding them")
+    rep.add_argument("--out", type=Path, required=True, help="output folder (report.md, .tex, .csv, .png, index.html)")
+    rep.add_argument("--export", type=Path, default=None, help="also copy the runs' compact files (config, metrics, "
+                     "eval, summary) here, keeping their layout under the first RUNS folder")  # fmt: skip
 
     g = sub.add_parser("embed-goals", help="rebuild the shipped goal-embedding table from every task's templates")
     g.add_argument("--out", type=Path, default=None)
@@ -363,6 +417,10 @@ def _cmd_train(args: argparse.Namespace) -> None:
     if args.resume and args.out is None:
         raise UsageError("--resume needs --out RUN_DIR (the run to continue)")
     agent_settings, kg_settings = _settings(args.set)
+    if args.kg_source:
+        kg_settings["source"] = args.kg_source
+    if args.kg_noise:
+        kg_settings["noise"] = args.kg_noise
     cfg = TrainConfig(
         task=args.task,
         robot=args.robot,
@@ -382,6 +440,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         update_threads=args.update_threads,
         agent_config=agent_settings,
         kg=kg_settings,
+        split=args.split,
         reward_weights=_reward_weights(args.reward_weight),
         ray_address=args.ray_address,
     )
@@ -400,9 +459,16 @@ def _cmd_eval(args: argparse.Namespace) -> None:
     from kgm3po.train.trainer import load_run
 
     cfg, agent = load_run(args.run)
-    res = {t: evaluate_agent(agent, t, cfg.robot, args.episodes, cfg.obs, cfg.env_settings) for t in cfg.tasks}
+    settings = dict(cfg.env_settings)
+    split = args.split or cfg.split
+    if split != "train":
+        settings["split"] = split
+    else:
+        settings.pop("split", None)
+    res = {t: evaluate_agent(agent, t, cfg.robot, args.episodes, cfg.obs, settings) for t in cfg.tasks}
     out = {
         "run": str(args.run),
+        "split": split,
         "episodes": args.episodes,
         "success_rate": sum(r["success_rate"] for r in res.values()) / len(res),
         "mean_return": sum(r["mean_return"] for r in res.values()) / len(res),
@@ -428,6 +494,47 @@ def _cmd_embed_goals(args: argparse.Namespace) -> None:
     print(f"wrote {len(strings)} goal embeddings to {path}")
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> None:
+    from kgm3po.train.plans import grid
+    from kgm3po.train.reproduce import dry_run, evaluate_novel, run_grid
+
+    if args.plan == "generalisation":
+        if args.dry_run:
+            runs = sorted(p.parent for p in args.out.rglob("summary.json"))
+            for run in runs:
+                print(f"{'done' if (run / 'eval-novel.json').is_file() else 'missing':8s} {run}")
+            print(f"{len(runs)} finished runs under {args.out}")
+            return
+        failed = evaluate_novel(args.out)
+    else:
+        specs = grid(args.plan, args.budget, args.seeds, args.robot, args.tasks, args.agents)
+        if not specs:
+            raise UsageError(f"the filters leave no run of plan {args.plan}")
+        if args.dry_run:
+            print("\n".join(dry_run(specs, args.out)))
+            return
+        try:
+            failed = run_grid(specs, args.out, args.ray_address, args.max_parallel)
+        except KeyboardInterrupt:
+            raise SystemExit(
+                "kgm3po: interrupted; the runs stopped with their checkpoints, run again to resume"
+            ) from None
+    if failed:
+        raise SystemExit(f"kgm3po: {len(failed)} run(s) failed: {', '.join(failed)} (their logs are beside them)")
+
+
+def _cmd_report(args: argparse.Namespace) -> None:
+    from kgm3po.train.report import build_report, export_compact
+
+    for path in args.runs:
+        if not path.exists():
+            raise UsageError(f"{path}: no such run directory or folder")
+    if args.export is not None:
+        print(f"copied {len(export_compact(args.runs[0], args.export))} runs' compact files to {args.export}")
+    index = build_report(args.runs, args.out)
+    print(f"wrote {args.out}/report.md, report.tex, index.html: {index['runs']} runs, {len(index['plots'])} plots")
+
+
 COMMANDS = {
     "envs": _cmd_envs,
     "expert": _cmd_rollout,
@@ -441,6 +548,8 @@ COMMANDS = {
     "graph-eval": _cmd_graph_eval,
     "train": _cmd_train,
     "eval": _cmd_eval,
+    "reproduce": _cmd_reproduce,
+    "report": _cmd_report,
 }
 
 

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import platform
+import subprocess
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -10,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.ticker import FuncFormatter
 
-from kgm3po.train.run_dir import load_config
+from kgm3po.train.run_dir import load_config, read_json
 from kgm3po.train.run_log import read_metrics
 
 
@@ -72,3 +76,52 @@ def run_summary(run: Path, threshold: float = 600.0) -> dict[str, dict[str, floa
             f"steps_to_{threshold:.0f}": reached[0] if reached else None,
         }
     return out
+
+
+def run_record(run: Path, threshold: float = 600.0) -> dict[str, Any]:
+    """``summary.json`` of a finished run: ``run_summary`` per task plus its mean over tasks, the final
+    success, wall-clock, core-hours, env-steps/s, the code's commit and the machine."""
+    cfg = load_config(run)
+    per_task = run_summary(run, threshold)
+    final = read_json(Path(run) / "eval.json") if (Path(run) / "eval.json").is_file() else {}
+    key = f"steps_to_{threshold:.0f}"
+    reached = [t[key] for t in per_task.values() if t[key] is not None]
+    wall = float(final.get("wall_s", 0.0))
+    cores = os.cpu_count() or 1
+    return {
+        "agent": cfg["agent"],
+        "obs": cfg.get("obs", ""),
+        "task": cfg["task"],
+        "robot": cfg["robot"],
+        "seed": cfg["seed"],
+        "steps": final.get("step", max((t["last_step"] for t in per_task.values()), default=0)),
+        "success": final.get("success_rate"),
+        "final_score": _mean([t["final_score"] for t in per_task.values()]),
+        "auc": _mean([t["auc"] for t in per_task.values()]),
+        key: max(reached) if reached and len(reached) == len(per_task) else None,
+        "wall_s": wall,
+        "core_hours": round(wall * cores / 3600, 3),
+        "steps_per_s": final.get("steps_per_s"),
+        "tasks": per_task,
+        "commit": _commit(),
+        "machine": f"{platform.machine()}, {cores} cores, {platform.processor() or platform.system()}",
+    }
+
+
+def _mean(xs: list[float]) -> float | None:
+    return sum(xs) / len(xs) if xs else None
+
+
+def _commit() -> str:
+    """The git commit of this source tree, or ``unknown`` outside a checkout."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            cwd=Path(__file__).parent,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"

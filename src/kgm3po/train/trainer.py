@@ -30,9 +30,10 @@ from kgm3po.agents import AGENTS, agent_config, agent_obs, make_agent
 from kgm3po.envs.registry import make_env
 from kgm3po.envs.resources import check_fits
 from kgm3po.knowledge.config import kg_config
-from kgm3po.tasks import TASK_ORDER, task_class
+from kgm3po.tasks import SPLITS, TASK_ORDER, task_class
 from kgm3po.train.checkpoint import CheckpointManager, capture_rng, restore_rng
 from kgm3po.train.collect import VectorCollector
+from kgm3po.train.curves import run_record
 from kgm3po.train.evaluate import evaluate_agent
 from kgm3po.train.run_dir import check_resume, load_config, make_run_dir, save_config, write_json
 from kgm3po.train.run_log import RunLogger
@@ -49,6 +50,7 @@ MUST_MATCH = [
     "reward_weights",
     "agent_config",
     "kg",
+    "split",
 ]
 
 LEVEL_SHARE = 0.5
@@ -111,6 +113,8 @@ class TrainConfig:
     ``kg-m3po``."""
     ray_address: str | None = None
     """IMPALA: the Ray cluster to join (None: start a local Ray instance)."""
+    split: str = "train"
+    """Split of the training and evaluation envs (``train``; ``novel``: held-out colours, sizes, layouts)."""
     kg: dict[str, Any] = field(default_factory=dict)
     """Scene-graph setting overrides (``KGConfig`` fields, dotted keys: ``{"noise": "high"}``; on the command
     line ``--set kg.noise=high``) of the training and evaluation envs; only with obs ``camera+kg``."""
@@ -118,6 +122,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.task != "all":
             task_class(self.task)
+        if self.split not in SPLITS:
+            raise ValueError(f"unknown split {self.split!r}; valid splits: {', '.join(SPLITS)}")
         self.obs = agent_obs(self.agent, self.obs or None)
         settings = self.agent_settings  # bad settings fail before a run dir exists
         if self.kg:
@@ -147,7 +153,12 @@ class TrainConfig:
     @property
     def env_settings(self) -> dict[str, Any]:
         """What every env of the run is built with besides task, robot and obs mode (evaluation envs too)."""
-        return {"randomisation": self.randomisation, **({"kg": self.kg} if self.kg else {})}
+        out: dict[str, Any] = {"randomisation": self.randomisation}
+        if self.split != "train":
+            out["split"] = self.split
+        if self.kg:
+            out["kg"] = self.kg
+        return out
 
     @property
     def tasks(self) -> list[str]:
@@ -228,9 +239,10 @@ def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) ->
             agent, cfg, log, prog.step, cfg.final_eval_episodes, video=run_dir / "eval.mp4" if cfg.video else None
         )
         write_json(run_dir / "eval.json", _summary(prog, final, timing, collector.reset_failures))
+        log.close()
+        write_json(run_dir / "summary.json", run_record(run_dir))
         # saved after the final evaluation: a run killed during it resumes from the previous checkpoint
         ckpts.save(prog.step, _state(agent, rng, prog))
-        log.close()
         return run_dir
     finally:
         collector.close()

@@ -1,0 +1,173 @@
+"""Named experiment plans and budgets of the reproduction grid (docs/architecture.md §9).
+
+A plan is one row of ``PLANS``: the tasks, the (agent, obs) pairs and, for the noise ablation, the graph
+noise levels it crosses; a budget (``BUDGETS``) says how long each run trains and how it is evaluated.
+``grid()`` expands a plan into ``RunSpec`` s, one ``kgm3po train`` call each, filtered by seeds, robot, tasks
+and agents. The ``generalisation`` plan trains nothing: it evaluates finished runs on the ``novel`` split.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from kgm3po.tasks import TASK_ORDER, task_class
+
+FO_TASKS = tuple(t for t in TASK_ORDER if not task_class(t).partially_observable)
+PO_TASKS = tuple(t for t in TASK_ORDER if task_class(t).partially_observable)
+BASELINES = ("ppo", "sac", "impala")
+TINY_AGENT_SETTINGS = {"m3po": ("size=tiny",), "kg-m3po": ("size=tiny",)}
+"""Per-agent ``--set`` values of the smoke budget (the smallest model where an agent has sizes)."""
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How long each run of a plan trains and how it is evaluated."""
+
+    name: str
+    steps: int
+    """Env steps of a single-task run."""
+    multi_task_steps: int
+    """Env steps of a multi-task run (all tasks of a robot in one agent)."""
+    num_envs: int
+    eval_every: int
+    eval_episodes: int
+    final_eval_episodes: int
+    checkpoint_every: int
+    cost_fraction: float
+    """Runs of the ``cost`` plan train for this fraction of ``steps`` (throughput is what they measure)."""
+    train_args: tuple[str, ...] = ()
+    """Extra ``kgm3po train`` arguments of every run."""
+    tiny: bool = False
+    """Use each agent's smallest model (tests)."""
+    cpus_per_run: float = 2.0
+    """Cores one run occupies (its env workers), for Ray's scheduling."""
+
+
+BUDGETS: dict[str, Budget] = {
+    b.name: b
+    for b in (
+        Budget(
+            "smoke", 64, 64, 2, 32, 1, 2, 32, 0.5, ("--set", "rollout=8", "--workers", "0", "--no-video"), True, 1.0
+        ),
+        Budget("cpu", 500_000, 500_000, 16, 50_000, 20, 50, 25_000, 0.04, ("--update-threads", "1", "--no-video")),
+        Budget("paper", 400_000_000, 400_000_000, 64, 4_000_000, 20, 100, 1_000_000, 0.01),
+    )
+}
+"""``smoke``: seconds per run (tests); ``cpu``: at most 500k env steps, about an hour per run on 2 cores;
+``paper``: the reference's 400M env steps per run, for GPU or cluster users."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """One experiment: tasks × (agent, obs) × noise levels × seeds."""
+
+    name: str
+    tasks: tuple[str, ...]
+    agents: tuple[tuple[str, str], ...]
+    """(agent, obs) pairs."""
+    noise: tuple[str, ...] = ("",)
+    """Graph noise levels (``""``: the default); only the noise plan crosses several."""
+    cost: bool = False
+    """Short runs that measure throughput."""
+    evaluate_only: bool = False
+    """Train nothing: evaluate finished runs on the ``novel`` split."""
+    about: str = ""
+
+
+M3PO_PAIR = (("m3po", "camera"), ("kg-m3po", "camera+kg"))
+ALL_PAIRS = M3PO_PAIR + tuple((a, o) for a in BASELINES for o in ("camera", "camera+kg"))
+PLANS: dict[str, Plan] = {
+    p.name: p
+    for p in (
+        Plan("single-task", TASK_ORDER, ALL_PAIRS, about="every task, M3PO vs KG-M3PO and the baselines × regimes"),
+        Plan(
+            "multi-task",
+            ("all",),
+            (("m3po", "camera"), ("impala", "camera"), ("ppo", "camera"), ("sac", "camera"), ("kg-m3po", "camera+kg")),
+            about="one agent on all tasks of a robot",
+        ),
+        Plan("po", PO_TASKS, M3PO_PAIR, about="the partially observable tasks, M3PO vs KG-M3PO"),
+        Plan("noise", ("open-cabinet",), (("kg-m3po", "camera+kg"),), ("clean", "low", "high"), about="graph noise"),
+        Plan("generalisation", (), (), evaluate_only=True, about="finished runs evaluated on the novel split"),
+        Plan("cost", ("pick-cube",), ALL_PAIRS, cost=True, about="throughput and wall-clock per agent and regime"),
+    )
+}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training run of a plan; its directory name says what it is."""
+
+    plan: str
+    agent: str
+    obs: str
+    task: str
+    robot: str
+    seed: int
+    budget: Budget
+    steps: int
+    noise: str = ""
+    extra: tuple[str, ...] = field(default=(), compare=False)
+
+    @property
+    def name(self) -> str:
+        noise = f"-noise-{self.noise}" if self.noise else ""
+        return f"{self.agent}-{self.obs.replace('+', '-')}-{self.task}-{self.robot}{noise}-s{self.seed}"
+
+    def directory(self, out: Path) -> Path:
+        return Path(out) / self.plan / self.name
+
+    def train_args(self, run_dir: Path) -> list[str]:
+        """``kgm3po train`` arguments of this run (without ``--resume``)."""
+        b = self.budget
+        args = ["train", "--agent", self.agent, "--task", self.task, "--robot", self.robot, "--seed", str(self.seed)]
+        if self.agent not in ("m3po", "kg-m3po"):
+            args += ["--obs", self.obs]
+        args += ["--steps", str(self.steps), "--num-envs", str(b.num_envs), "--eval-every", str(b.eval_every)]
+        args += ["--eval-episodes", str(b.eval_episodes), "--final-eval-episodes", str(b.final_eval_episodes)]
+        args += ["--checkpoint-every", str(b.checkpoint_every), *b.train_args]
+        if b.tiny:
+            for value in TINY_AGENT_SETTINGS.get(self.agent, ()):
+                args += ["--set", value]
+        if self.noise:
+            args += ["--kg-noise", self.noise]
+        return [*args, *self.extra, "--out", str(run_dir)]
+
+
+def grid(
+    plan: str,
+    budget: str = "cpu",
+    seeds: int = 3,
+    robot: str = "franka",
+    tasks: list[str] | None = None,
+    agents: list[str] | None = None,
+) -> list[RunSpec]:
+    """The runs of ``plan`` at ``budget``: seeds ``0..seeds-1``, filtered by ``tasks`` and agent names."""
+    if plan not in PLANS:
+        raise ValueError(f"unknown plan {plan!r}; valid plans: {', '.join(PLANS)}")
+    if budget not in BUDGETS:
+        raise ValueError(f"unknown budget {budget!r}; valid budgets: {', '.join(BUDGETS)}")
+    if seeds < 1:
+        raise ValueError(f"--seeds must be >= 1, got {seeds}")
+    p, b = PLANS[plan], BUDGETS[budget]
+    for name in agents or []:
+        if name not in {a for a, _ in ALL_PAIRS}:
+            raise ValueError(f"unknown agent {name!r}; valid agents: {', '.join(dict(ALL_PAIRS))}")
+    for name in tasks or []:
+        if name not in (*TASK_ORDER, "all"):
+            raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(TASK_ORDER)}")
+    steps = b.multi_task_steps if p.tasks == ("all",) else b.steps
+    if p.cost:
+        steps = max(int(b.steps * b.cost_fraction), b.num_envs * 8)
+    out = []
+    for task in p.tasks:
+        if tasks and task not in tasks and not (task == "all" and tasks):
+            continue
+        for agent, obs in p.agents:
+            if agents and agent not in agents:
+                continue
+            for noise in p.noise:
+                for seed in range(seeds):
+                    out.append(RunSpec(plan, agent, obs, task, robot, seed, b, steps, noise))
+    return out

@@ -1,0 +1,197 @@
+"""``kgm3po reproduce``: run the missing and partial runs of a plan as Ray tasks, each one resumable.
+
+Every run is a ``kgm3po train`` subprocess in its own directory ``OUT/<plan>/<run name>/``; a partial run
+(config written, no final ``summary.json``) continues from its newest checkpoint with ``--resume``, so a
+killed worker loses at most one checkpoint interval, and a finished run is skipped. Ray schedules the runs
+by the cores each occupies (a local instance sized to this machine by default, ``--ray-address`` joins a
+cluster). The child is tied to its Ray worker (it dies with it), so stopping ``reproduce`` stops the runs.
+The ``generalisation`` plan evaluates every finished run of ``OUT`` on the ``novel`` split instead.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from kgm3po.train.plans import PLANS, RunSpec
+from kgm3po.train.run_dir import write_json
+
+SPS_2_CORES = {
+    ("kg-m3po", "camera+kg"): 170.0,
+    ("m3po", "camera"): 230.0,
+    ("ppo", "camera"): 350.0,
+    ("ppo", "camera+kg"): 250.0,
+    ("sac", "camera"): 150.0,
+    ("sac", "camera+kg"): 110.0,
+    ("impala", "camera"): 300.0,
+    ("impala", "camera+kg"): 220.0,
+}
+"""Training env-steps/s on a 2-core machine, for the core-hour estimates of ``--dry-run`` (evaluations add
+about a tenth). Measured with ``benchmarks/bench_train.py`` where BENCHMARKS.md has a figure, else
+scaled from the env throughput of the regime; an estimate, not a promise."""
+EVAL_OVERHEAD = 1.1
+NOVEL_EPISODES = 50
+
+
+def run_state(run_dir: Path) -> str:
+    """``done`` (final ``summary.json`` written), ``partial`` (a run was started there) or ``missing``."""
+    if (run_dir / "summary.json").is_file():
+        return "done"
+    if (run_dir / "config.json").is_file():
+        return "partial"
+    return "missing"
+
+
+def core_hours(spec: RunSpec) -> float:
+    """Estimated core-hours of one run from its budget and the measured throughput of its agent."""
+    sps = SPS_2_CORES.get((spec.agent, spec.obs), 150.0)
+    return spec.steps / sps * 2 * EVAL_OVERHEAD / 3600
+
+
+def dry_run(specs: list[RunSpec], out: Path) -> list[str]:
+    """One line per run: state, estimated core-hours, directory; then the totals."""
+    lines, todo = [], 0.0
+    for spec in specs:
+        state = run_state(spec.directory(out))
+        hours = core_hours(spec)
+        todo += 0.0 if state == "done" else hours
+        lines.append(f"{state:8s} {hours:8.2f} core-h  {spec.directory(out)}")
+    done = sum(1 for s in specs if run_state(s.directory(out)) == "done")
+    lines.append(f"{len(specs)} runs: {done} done, {len(specs) - done} to run, about {todo:.1f} core-hours left")
+    return lines
+
+
+def _die_with_parent() -> None:
+    """In the child: get SIGKILL when the Ray worker that started it exits (Linux prctl PR_SET_PDEATHSIG)."""
+    with contextlib.suppress(OSError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)
+
+
+def train_subprocess(args: list[str], log: Path) -> dict[str, Any]:
+    """Run ``kgm3po <args>`` with its output in ``log``; returns the exit code and the last stderr line."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with log.open("a") as f:
+        proc = subprocess.run(
+            [sys.executable, "-m", "kgm3po.cli.main", *args],
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            preexec_fn=_die_with_parent,
+            check=False,
+        )
+    tail = ""
+    if proc.returncode:
+        text = log.read_text(errors="replace").strip().splitlines()
+        tail = text[-1] if text else ""
+    return {"returncode": proc.returncode, "seconds": time.perf_counter() - t0, "last_line": tail}
+
+
+def _task_args(spec: RunSpec, out: Path) -> list[str]:
+    run_dir = spec.directory(out)
+    args = spec.train_args(run_dir)
+    return [*args, "--resume"] if run_state(run_dir) == "partial" else args
+
+
+def run_grid(
+    specs: list[RunSpec],
+    out: Path,
+    ray_address: str | None = None,
+    max_parallel: int | None = None,
+    report: Callable[[str], None] = print,
+) -> list[str]:
+    """Run every run of ``specs`` that is not done, as Ray tasks; one progress line per finished run.
+    Returns the names of the runs that failed."""
+    import ray
+
+    todo = [s for s in specs if run_state(s.directory(out)) != "done"]
+    for s in specs:
+        if s not in todo:
+            report(f"skip     {s.name} (done)")
+    if not todo:
+        return []
+    started = False
+    if not ray.is_initialized():
+        if ray_address:
+            ray.init(address=ray_address, log_to_driver=False, logging_level="WARNING")
+        else:
+            # Ray runs task workers at niceness 15 by default: a training run would then starve beside any
+            # other job on the machine
+            os.environ.setdefault("RAY_worker_niceness", "0")
+            ray.init(address="local", num_cpus=os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
+                     logging_level="WARNING")  # fmt: skip
+        started = True
+    failed: list[str] = []
+    try:
+        cpus = float(ray.cluster_resources().get("CPU", 1.0))
+        need = min(todo[0].budget.cpus_per_run, cpus)
+        remote = ray.remote(num_cpus=need, max_retries=0)(train_subprocess)
+        limit = max_parallel or max(int(cpus // need), 1)
+        pending: dict[Any, RunSpec] = {}
+        queue, finished = list(todo), 0
+        while queue or pending:
+            while queue and len(pending) < limit:
+                spec = queue.pop(0)
+                log = spec.directory(out).parent / f"{spec.name}.log"
+                pending[remote.remote(_task_args(spec, out), log)] = spec
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            spec = pending.pop(ready[0])
+            finished += 1
+            try:
+                res = ray.get(ready[0])
+            except ray.exceptions.RayError as exc:
+                res = {"returncode": -1, "seconds": 0.0, "last_line": str(exc).splitlines()[0]}
+            report(_progress_line(spec, out, res, finished, len(todo)))
+            if res["returncode"] or run_state(spec.directory(out)) != "done":
+                failed.append(spec.name)
+    finally:
+        if started:
+            ray.shutdown()
+    return failed
+
+
+def _progress_line(spec: RunSpec, out: Path, res: dict[str, Any], k: int, n: int) -> str:
+    summary = spec.directory(out) / "summary.json"
+    if res["returncode"] == 0 and summary.is_file():
+        s = json.loads(summary.read_text())
+        return (
+            f"[{k}/{n}] done     {spec.name}: success {s['success']:.2f}, final score {s['final_score']:.0f}, "
+            f"{res['seconds']:.0f} s"
+        )
+    return f"[{k}/{n}] failed   {spec.name} (exit {res['returncode']}): {res['last_line']}"
+
+
+def evaluate_novel(out: Path, report: Callable[[str], None] = print, episodes: int = NOVEL_EPISODES) -> list[str]:
+    """The ``generalisation`` plan: every finished run under ``out`` evaluated on the ``novel`` split into
+    ``eval-novel.json`` (skipped where it exists). Returns the runs that failed."""
+    failed = []
+    runs = sorted(p.parent for p in Path(out).rglob("summary.json"))
+    for k, run in enumerate(runs, 1):
+        target = run / "eval-novel.json"
+        if target.is_file():
+            report(f"skip     {run.name} (evaluated)")
+            continue
+        proc = subprocess.run(
+            [sys.executable, "-m", "kgm3po.cli.main", "eval", "--run", str(run), "--split", "novel",
+             "--episodes", str(episodes), "--json"],
+            capture_output=True, text=True, check=False,
+        )  # fmt: skip
+        if proc.returncode:
+            failed.append(run.name)
+            report(f"[{k}/{len(runs)}] failed   {run.name}: {proc.stderr.strip().splitlines()[-1:]}")
+            continue
+        res = json.loads(proc.stdout)
+        write_json(target, res)
+        report(f"[{k}/{len(runs)}] done     {run.name}: novel success {res['success_rate']:.2f}")
+    return failed
+
+
+__all__ = ["PLANS", "core_hours", "dry_run", "evaluate_novel", "run_grid", "run_state"]
