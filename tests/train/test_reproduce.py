@@ -1,0 +1,135 @@
+"""The reproduction grid: plans expand as declared, smoke runs go through a local Ray instance, finished
+runs are skipped, a killed grid resumes, and the report is rebuilt byte for byte from compact results."""
+
+from __future__ import annotations
+
+import filecmp
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from kgm3po.train.plans import PLANS, grid
+from kgm3po.train.reproduce import dry_run, run_state
+
+RAY_MARKERS = ("raylet", "gcs_server", "ray::", "default_worker", "plasma", "site-packages/ray/")
+SMOKE = ["single-task", "--budget", "smoke", "--seeds", "1", "--tasks", "pick-cube", "--agents", "m3po,kg-m3po"]
+
+
+def test_plans_expand_to_the_declared_grid():
+    runs = grid("single-task", "cpu", seeds=3)
+    assert len(runs) == 5 * 8 * 3 and {r.steps for r in runs} == {500_000}
+    assert len({r.name for r in runs}) == len(runs)
+    noise = grid("noise", "cpu", seeds=3)
+    assert sorted({r.noise for r in noise}) == ["clean", "high", "low"] and len(noise) == 9
+    assert "--kg-noise" in noise[0].train_args(Path("x"))
+    assert {r.task for r in grid("multi-task", "smoke", seeds=1)} == {"all"}
+    assert [r.agent for r in grid("po", "smoke", seeds=1, tasks=["po-pick"])] == ["m3po", "kg-m3po"]
+    assert set(PLANS) == {"single-task", "multi-task", "po", "noise", "generalisation", "cost"}
+    with pytest.raises(ValueError, match="unknown budget 'huge'; valid budgets: smoke, cpu, paper"):
+        grid("po", "huge")
+
+
+def test_dry_run_reports_state_and_core_hours(tmp_path: Path):
+    specs = grid("po", "cpu", seeds=1)
+    (specs[0].directory(tmp_path)).mkdir(parents=True)
+    (specs[0].directory(tmp_path) / "config.json").write_text("{}")
+    lines = dry_run(specs, tmp_path)
+    assert lines[0].startswith("partial") and lines[1].startswith("missing") and "core-h" in lines[0]
+    assert lines[-1].startswith("4 runs: 0 done, 4 to run, about")
+    assert run_state(tmp_path / "nowhere") == "missing"
+
+
+def _descendants(root: int) -> dict[int, str]:
+    try:
+        kids = psutil.Process(root).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return {}
+    out = {}
+    for p in kids:
+        try:
+            text = f"{p.name()} {' '.join(p.cmdline())}"
+        except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
+            continue
+        out[p.pid] = text[:160]
+    return out
+
+
+def _alive(pids: dict[int, str]) -> dict[int, str]:
+    left = {}
+    for pid, cmd in pids.items():
+        try:
+            if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+                left[pid] = cmd
+        except psutil.NoSuchProcess:
+            pass
+    return left
+
+
+def _reproduce(out: Path, *extra: str, kill_when=None) -> tuple[int, str, dict[int, str]]:
+    """Run ``kgm3po reproduce``, watching its process tree; ``kill_when(out)`` true sends it SIGINT."""
+    log = out.parent / f"reproduce-{time.monotonic_ns()}.txt"
+    with log.open("w") as f:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "kgm3po.cli.main", "reproduce", *SMOKE, "--out", str(out), *extra],
+            stdout=f,
+            stderr=subprocess.STDOUT,
+        )
+        seen: dict[int, str] = {}
+        deadline = time.time() + 600
+        while proc.poll() is None and time.time() < deadline:
+            seen.update(_descendants(proc.pid))
+            if kill_when is not None and kill_when(out):
+                proc.send_signal(signal.SIGINT)
+                kill_when = None
+            time.sleep(0.2)
+        proc.wait(timeout=60)
+    return proc.returncode, log.read_text(), seen
+
+
+def _wait_gone(procs: dict[int, str], wait_s: float = 15.0) -> dict[int, str]:
+    deadline = time.time() + wait_s
+    while _alive(procs) and time.time() < deadline:
+        time.sleep(0.2)
+    return _alive(procs)
+
+
+def test_smoke_grid_runs_on_ray_skips_done_runs_resumes_and_reports(tmp_path: Path):
+    out = tmp_path / "grid"
+    first = grid("single-task", "smoke", seeds=1, tasks=["pick-cube"], agents=["m3po"])[0].directory(out)
+    # killed once the first run has a checkpoint: its runs stop with it, nothing of Ray is left
+    rc, text, seen = _reproduce(out, kill_when=lambda o: any((first / "checkpoints").glob("ckpt_*.pt")))
+    assert rc != 0 and "run again to resume" in text, text[-2000:]
+    assert any(any(m in c for m in RAY_MARKERS) for c in seen.values()), "no Ray process was started"
+    assert not _wait_gone(seen), "processes left behind after the interrupt"
+    assert run_state(first) == "partial"
+    rc, text, seen = _reproduce(out)
+    assert rc == 0, text[-3000:]
+    assert text.count("done ") == 2 and "m3po-camera-pick-cube-franka-s0: success" in text
+    assert not _wait_gone(seen)
+    summary = (first / "summary.json").read_text()
+    assert '"final_score"' in summary and '"core_hours"' in summary and '"commit"' in summary
+    rc, text, _ = _reproduce(out)
+    assert rc == 0 and text.count("skip ") == 2, text[-2000:]
+    # the report from compact copies equals the one from the run directories
+    compact, a, b = tmp_path / "compact", tmp_path / "report-a", tmp_path / "report-b"
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    for args in (
+        ["report", str(out), "--out", str(a), "--export", str(compact)],
+        ["report", str(compact), "--out", str(b)],
+    ):
+        proc = subprocess.run([sys.executable, "-m", "kgm3po.cli.main", *args], capture_output=True, text=True, env=env)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    assert not list(compact.rglob("*.pt")) and (compact / "single-task" / first.name / "summary.json").is_file()
+    names = sorted(p.name for p in a.iterdir())
+    assert "report.md" in names and "index.html" in names and "report.tex" in names
+    assert names == sorted(p.name for p in b.iterdir())
+    _, mismatch, errors = filecmp.cmpfiles(a, b, names, shallow=False)
+    assert not mismatch and not errors, mismatch
+    md = (a / "report.md").read_text()
+    assert "| pick-place | 24 | FO | m3po | not run |" in md and "(n=1)" in md
