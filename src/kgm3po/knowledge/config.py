@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from kgm3po.knowledge.amodal import AmodalConfig
 from kgm3po.knowledge.perception import PerceptionConfig
 from kgm3po.knowledge.relations import RelationConfig
-from kgm3po.settings import override
+from kgm3po.settings import Bounds, override, validate
 
 
 @dataclass(frozen=True)
@@ -33,7 +33,10 @@ class KGConfig:
     relations: RelationConfig = field(default_factory=RelationConfig)
     amodal: AmodalConfig = field(default_factory=AmodalConfig)
 
+    bounds: ClassVar[Bounds] = {"n_max": (2, None), "refresh_every": (1, None), "seen_scale": (1, None)}
+
     def __post_init__(self) -> None:
+        validate(self)
         if self.n_max < 2:
             raise ValueError(f"n_max must be >= 2 (the end-effector and one object), got {self.n_max}")
         if self.refresh_every < 1:

@@ -20,7 +20,7 @@ import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -30,6 +30,7 @@ from kgm3po.agents import AGENTS, agent_config, agent_obs, make_agent
 from kgm3po.envs.registry import make_env
 from kgm3po.envs.resources import check_fits
 from kgm3po.knowledge.config import kg_config
+from kgm3po.settings import Bounds, validate
 from kgm3po.tasks import SPLITS, TASK_ORDER, task_class
 from kgm3po.train.checkpoint import CheckpointManager, capture_rng, restore_rng
 from kgm3po.train.collect import VectorCollector
@@ -139,9 +140,13 @@ class TrainConfig:
         actors = getattr(settings, "actors", 0)
         if actors and self.num_envs % actors:
             raise ValueError(f"--num-envs {self.num_envs} must be a multiple of the {actors} IMPALA actors")
-        for name in ("steps", "num_envs", "eval_every", "eval_episodes", "final_eval_episodes", "checkpoint_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        validate(self)
+
+    bounds: ClassVar[Bounds] = {
+        name: (1, None)
+        for name in ("steps", "num_envs", "eval_every", "eval_episodes", "final_eval_episodes", "checkpoint_every")
+    } | {"workers": (0, None), "seed": (0, None), "update_threads": (0, None)}
+    """Inclusive ranges of the numeric settings (``kgm3po.settings``)."""
 
     @property
     def agent_settings(self) -> Any:
