@@ -133,6 +133,8 @@ def run_grid(
     try:
         cpus = float(ray.cluster_resources().get("CPU", 1.0))
         need = min(todo[0].budget.cpus_per_run, cpus)
+        if max_parallel:  # the user's cap wins: that many runs share the cores
+            need = min(need, cpus / max_parallel)
         remote = ray.remote(num_cpus=need, max_retries=0)(train_subprocess)
         limit = max_parallel or max(int(cpus // need), 1)
         pending: dict[Any, RunSpec] = {}
