@@ -4,7 +4,8 @@ Every run is a ``kgm3po train`` subprocess in its own directory ``OUT/<plan>/<ru
 (config written, no final ``summary.json``) continues from its newest checkpoint with ``--resume``, so a
 killed worker loses at most one checkpoint interval, and a finished run is skipped. Ray schedules the runs
 by the cores each occupies (a local instance sized to this machine by default, ``--ray-address`` joins a
-cluster). The child is tied to its Ray worker (it dies with it), so stopping ``reproduce`` stops the runs.
+cluster). The child is tied to its Ray worker (it dies with it), so stopping ``reproduce`` (Ctrl-C or SIGTERM) stops
+the runs, each keeping its last checkpoint.
 The ``generalisation`` plan evaluates every finished run of ``OUT`` on the ``novel`` split instead.
 """
 
@@ -118,6 +119,11 @@ def run_grid(
             report(f"skip     {s.name} (done)")
     if not todo:
         return []
+
+    def stop(signum: int, frame: Any) -> None:  # SIGTERM (a job manager, kill) stops the grid as Ctrl-C does
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)
     started = False
     if not ray.is_initialized():
         if ray_address:
@@ -157,6 +163,7 @@ def run_grid(
     finally:
         if started:
             ray.shutdown()
+        signal.signal(signal.SIGTERM, previous)
     return failed
 
 
