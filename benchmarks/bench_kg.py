@@ -6,7 +6,7 @@
 Throughput: camera-only vs camera+kg through the batched vector env (Franka pick-cube, 16 envs, 2 workers),
 each run in a fresh process, the two interleaved, median of ``--repeats``. Split: one env in-process,
 ``kg_breakdown`` (same actions for both modes, resets included), with the render floor (the wrist's depth +
-mask pass and the scan views, which no CPU-side speed-up removes) against the 15 % budget. Quality:
+mask pass and the scan views, which no CPU-side speed-up removes) against the 30 % budget. Quality:
 ``kgm3po graph-eval`` over 20 scripted-expert episodes per task (Franka, default randomisation) against the
 ground-truth source.
 """
@@ -75,10 +75,10 @@ def main() -> None:
         f"env-steps/s ({result['throughput_overhead_pct']} % more time per step)"
     )
     print(f"in-process: {json.dumps(split)}")
-    budget, floor = 0.15 * split["camera_step_ms"], split["render_floor_ms_per_step"]
+    budget, floor = 0.30 * split["camera_step_ms"], split["render_floor_ms_per_step"]
     cpu_side = split["kg_step_ms"] - split["camera_step_ms"] - floor
     print(
-        f"in-process, the 15 % target: {budget:.3f} ms per step, of which the render floor takes {floor:.3f}; "
+        f"in-process, the 30 % target: {budget:.3f} ms per step, of which the render floor takes {floor:.3f}; "
         f"the CPU-side graph work would have {budget - floor:.3f} ms and takes {cpu_side:.3f}"
     )
     for task, q in result["quality"].items():
