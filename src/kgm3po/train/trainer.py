@@ -15,6 +15,8 @@ checkpoint interval of experience is lost.
 
 from __future__ import annotations
 
+import functools
+import json
 import os
 import time
 from collections import deque
@@ -151,9 +153,7 @@ class TrainConfig:
     @property
     def agent_settings(self) -> Any:
         """The agent's config: its defaults with ``agent_config`` applied (built once)."""
-        if "_agent_settings" not in self.__dict__:
-            self.__dict__["_agent_settings"] = agent_config(self.agent, self.agent_config)
-        return self.__dict__["_agent_settings"]
+        return _agent_settings(self.agent, json.dumps(self.agent_config, sort_keys=True, default=str))
 
     @property
     def env_settings(self) -> dict[str, Any]:
@@ -168,6 +168,12 @@ class TrainConfig:
     @property
     def tasks(self) -> list[str]:
         return list(TASK_ORDER) if self.task == "all" else [self.task]
+
+
+@functools.lru_cache(maxsize=32)
+def _agent_settings(agent: str, overrides_json: str) -> Any:
+    """An agent's config from its overrides (as JSON, so it can key the cache); configs are frozen, so shared."""
+    return agent_config(agent, json.loads(overrides_json))
 
 
 def _collector(cfg: TrainConfig, agent_collector: str, seed: int):
