@@ -125,7 +125,12 @@ def test_smoke_grid_runs_on_ray_skips_done_runs_resumes_and_reports(tmp_path: Pa
     ):
         proc = subprocess.run([sys.executable, "-m", "kgm3po.cli.main", *args], capture_output=True, text=True, env=env)
         assert proc.returncode == 0, proc.stderr[-2000:]
-    assert not list(compact.rglob("*.pt")) and (compact / "single-task" / first.name / "summary.json").is_file()
+    kept = compact / "single-task" / first.name
+    assert (kept / "summary.json").is_file() and not (kept / "checkpoints").exists()
+    assert sorted(p.name for p in compact.rglob("*.pt")) == ["policy.pt", "policy.pt"]  # weights only, seed 0
+    replay = subprocess.run([sys.executable, "-m", "kgm3po.cli.main", "eval", "--run", str(kept), "--episodes", "1",
+                             "--json"], capture_output=True, text=True)  # fmt: skip
+    assert replay.returncode == 0 and '"success_rate"' in replay.stdout, replay.stderr[-2000:]
     names = sorted(p.name for p in a.iterdir())
     assert "report.md" in names and "index.html" in names and "report.tex" in names
     assert names == sorted(p.name for p in b.iterdir())

@@ -362,8 +362,11 @@ def _html_table(table: Table) -> str:
     return f"<table border=1 cellpadding=3><tr>{head}</tr>{rows}</table>"
 
 
-def export_compact(runs_root: Path, dest: Path) -> list[Path]:
-    """Copy the compact files of every run under ``runs_root`` to ``dest`` (same relative layout)."""
+def export_compact(runs_root: Path, dest: Path, policy_seed: int | None = 0) -> list[Path]:
+    """Copy the compact files of every run under ``runs_root`` to ``dest`` (same relative layout), and the
+    trained weights (``policy.pt``, no optimiser) of the finished runs of seed ``policy_seed``."""
+    from kgm3po.train.trainer import POLICY_NAME, export_policy
+
     written = []
     for cfg in sorted(Path(runs_root).rglob("config.json")):
         run = cfg.parent
@@ -372,5 +375,11 @@ def export_compact(runs_root: Path, dest: Path) -> list[Path]:
         for name in COMPACT_FILES:
             if (run / name).is_file():
                 (target / name).write_bytes((run / name).read_bytes())
+        seed = load_config(run).get("seed")
+        if policy_seed is not None and seed == policy_seed and (run / "summary.json").is_file():
+            if (run / "checkpoints").is_dir():
+                export_policy(run, target / POLICY_NAME)
+            elif (run / POLICY_NAME).is_file():
+                (target / POLICY_NAME).write_bytes((run / POLICY_NAME).read_bytes())
         written.append(target)
     return written

@@ -34,7 +34,7 @@ from kgm3po.envs.resources import check_fits
 from kgm3po.knowledge.config import kg_config
 from kgm3po.settings import Bounds, validate
 from kgm3po.tasks import SPLITS, TASK_ORDER, task_class
-from kgm3po.train.checkpoint import CheckpointManager, capture_rng, restore_rng
+from kgm3po.train.checkpoint import CheckpointManager, capture_rng, load_checkpoint, restore_rng, save_checkpoint
 from kgm3po.train.collect import VectorCollector
 from kgm3po.train.curves import run_record
 from kgm3po.train.evaluate import evaluate_agent
@@ -365,8 +365,26 @@ def _state(agent, rng, prog: _Progress) -> dict:
     }
 
 
+POLICY_NAME = "policy.pt"
+"""A run's trained weights without optimiser state or replay (``export_policy``): what a committed result
+keeps so that ``kgm3po eval --run`` replays the agent on a fresh clone."""
+
+
+def _weights_only(agent_state: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in agent_state.items() if "optim" not in k}
+
+
+def export_policy(run_dir: Path, dest: Path) -> Path:
+    """Write the newest checkpoint's agent weights (optimisers dropped) to ``dest`` (a checksummed file)."""
+    ckpts = CheckpointManager(Path(run_dir) / "checkpoints")
+    state = ckpts.load_latest()
+    if state is None:
+        raise ValueError(f"no checkpoint in {run_dir}/checkpoints to export")
+    return save_checkpoint(dest, {"agent": _weights_only(state["agent"]), "step": state["step"]})
+
+
 def load_run(run_dir: Path) -> tuple[TrainConfig, Any]:
-    """The config and the agent (newest checkpoint) of a run directory."""
+    """The config and the agent of a run directory: its newest checkpoint, else its exported ``policy.pt``."""
     raw = load_config(run_dir)
     cfg = TrainConfig(**raw)
     env = make_env(cfg.tasks[0], cfg.robot, obs_mode=cfg.obs, **cfg.env_settings)
@@ -375,7 +393,12 @@ def load_run(run_dir: Path) -> tuple[TrainConfig, Any]:
     )
     env.close()
     state = CheckpointManager(run_dir / "checkpoints").load_latest()
+    if state is None and (run_dir / POLICY_NAME).is_file():
+        weights = load_checkpoint(run_dir / POLICY_NAME, ("agent",))["agent"]
+        state = {"agent": {**agent.state_dict(), **weights}}  # fresh optimisers: enough to act
     if state is None:
-        raise ValueError(f"no checkpoint in {run_dir / 'checkpoints'}; train first or pick another run")
+        raise ValueError(
+            f"no checkpoint in {run_dir / 'checkpoints'} and no {POLICY_NAME}; train first or pick another run"
+        )
     agent.load_state_dict(state["agent"])
     return cfg, agent
