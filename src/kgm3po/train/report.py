@@ -294,6 +294,28 @@ def curve_plot(runs: list[Run], task: str, robot: str, out: Path) -> Path | None
     return out
 
 
+def profile_plot(mats: dict[tuple[str, str], np.ndarray], robot: str, out: Path) -> Path | None:
+    """rliable performance profiles: the fraction of runs whose final score exceeds τ, with 95 % bands."""
+    if not mats:
+        return None
+    taus = np.linspace(0.0, 1.0, 41)
+    scores = {f"{a} ({o})": m for (a, o), m in sorted(mats.items())}
+    np.random.seed(0)
+    dists, cis = rly.create_performance_profile(scores, taus, reps=BOOTSTRAP_REPS // 4)
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    for name in scores:
+        line = ax.plot(taus * 1000, dists[name], label=f"{name}, {scores[name].size} runs")[0]
+        ax.fill_between(taus * 1000, cis[name][0], cis[name][1], color=line.get_color(), alpha=0.2)
+    ax.set(xlabel="final normalised score τ", ylabel="fraction of runs with score > τ", ylim=(-0.02, 1.02),
+           title=f"Performance profiles, {robot}")  # fmt: skip
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100, metadata={"Software": None})
+    plt.close(fig)
+    return out
+
+
 # ---------------------------------------------------------------- output
 def _markdown(table: Table) -> str:
     title, header, rows = table
@@ -329,12 +351,15 @@ def build_report(paths: list[Path], out: Path) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     robots = sorted({r.robot for r in runs}) or ["franka"]
     tables: list[tuple[str, Table]] = []
+    plots = []
     for robot in robots:
         tables.append((f"horizon-{robot}", horizon_table(runs, robot)))
         agg, mats = aggregate_table(runs, robot)
         tables += [(f"aggregate-{robot}", agg), (f"improvement-{robot}", improvement_table(mats, robot))]
+        png = profile_plot(mats, robot, out / f"profiles-{robot}.png")
+        if png is not None:
+            plots.append(png.name)
     tables += [("noise", noise_table(runs)), ("generalisation", generalisation_table(runs)), ("cost", cost_table(runs))]
-    plots = []
     for robot in robots:
         for task in (*TASK_ORDER, "all"):
             png = curve_plot(runs, task, robot, out / f"curve-{task}-{robot}.png")
