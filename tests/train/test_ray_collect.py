@@ -31,6 +31,8 @@ def _is_ray(p: psutil.Process) -> str:
         text = f"{p.name() or ''} {' '.join(p.cmdline() or [])}"
     except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
         return ""
+    if "multiprocessing.forkserver" in text:  # an env-worker server whose sys.path merely names Ray's folder
+        return ""
     return text[:200] if any(m in text for m in RAY_MARKERS) else ""
 
 
@@ -79,6 +81,7 @@ def test_two_actors_collect_interleaved_tasks_and_shut_down():
     from kgm3po.train.ray_collect import RayCollector
 
     assert not ray.is_initialized()
+    before = _ray_descendants(os.getpid())
     torch.set_num_threads(1)
     cfg = TrainConfig(task="all", agent="impala", obs="camera", num_envs=4, agent_config={"rollout": 8})
     env = make_env(cfg.tasks[0], cfg.robot, obs_mode=cfg.obs)
@@ -89,7 +92,7 @@ def test_two_actors_collect_interleaved_tasks_and_shut_down():
     try:
         assert ray.is_initialized()
         ro, _ = col.collect(agent, rng)
-        ours = _ray_descendants(os.getpid())
+        ours = {pid: cmd for pid, cmd in _ray_descendants(os.getpid()).items() if pid not in before}
         assert ours, "no Ray process found below this test"
         assert (ro.T, ro.N) == (8, 4) and ro.extras["version"].eq(0).all()
         # actor 0 holds envs 0-1, actor 1 envs 2-3: the tasks interleave as in the trainer's vector env
