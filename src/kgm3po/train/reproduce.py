@@ -113,6 +113,7 @@ def run_grid(
     Returns the names of the runs that failed."""
     import ray
 
+    out = Path(out).resolve()  # Ray workers need not share this process's working directory
     todo = [s for s in specs if run_state(s.directory(out)) != "done"]
     for s in specs:
         if s not in todo:
