@@ -286,12 +286,7 @@ def curve_plot(runs: list[Run], task: str, robot: str, out: Path) -> Path | None
         line = ax.plot(xs, point["c"] * 1000, label=f"{agent} ({obs}), n={len(cell)}")[0]
         ax.fill_between(xs, ci["c"][0] * 1000, ci["c"][1] * 1000, color=line.get_color(), alpha=0.2)
     ax.set(xlabel="env steps", ylabel="normalised score (IQM)", ylim=(-10, 1010), title=f"{task} / {robot}")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out, dpi=100, metadata={"Software": None})
-    plt.close(fig)
-    return out
+    return _save(fig, ax, out)
 
 
 def profile_plot(mats: dict[tuple[str, str], np.ndarray], robot: str, out: Path) -> Path | None:
@@ -308,6 +303,11 @@ def profile_plot(mats: dict[tuple[str, str], np.ndarray], robot: str, out: Path)
         ax.fill_between(taus * 1000, cis[name][0], cis[name][1], color=line.get_color(), alpha=0.2)
     ax.set(xlabel="final normalised score τ", ylabel="fraction of runs with score > τ", ylim=(-0.02, 1.02),
            title=f"Performance profiles, {robot}")  # fmt: skip
+    return _save(fig, ax, out)
+
+
+def _save(fig: Any, ax: Any, out: Path) -> Path:
+    """Grid, legend, and a PNG without a software / date stamp (so the same runs give the same bytes)."""
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
