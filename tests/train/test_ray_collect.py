@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import psutil
 import pytest
 import ray
 import torch
@@ -22,58 +21,11 @@ from kgm3po.agents import make_agent
 from kgm3po.envs.registry import make_env
 from kgm3po.tasks import TASK_ORDER
 from kgm3po.train.trainer import TrainConfig
-
-RAY_MARKERS = ("raylet", "gcs_server", "ray::", "default_worker", "plasma", "site-packages/ray/")
-
-
-def _is_ray(p: psutil.Process) -> str:
-    try:
-        text = f"{p.name() or ''} {' '.join(p.cmdline() or [])}"
-    except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
-        return ""
-    if "multiprocessing.forkserver" in text:  # an env-worker server whose sys.path merely names Ray's folder
-        return ""
-    return text[:200] if any(m in text for m in RAY_MARKERS) else ""
+from tests.train.processes import descendants, ray_procs_of_session, wait_gone
 
 
-def _ray_descendants(root: int) -> dict[int, str]:
-    """pid -> command line of the Ray processes (servers, workers, actors, monitors) below ``root``: only
-    what this test started, whatever other jobs on the machine run."""
-    try:
-        kids = psutil.Process(root).children(recursive=True)
-    except psutil.NoSuchProcess:
-        return {}
-    return {p.pid: text for p in kids if (text := _is_ray(p))}
-
-
-def _ray_procs_of_session(sid: int) -> dict[int, str]:
-    """The Ray processes of one process session (a command started with ``start_new_session``)."""
-    out = {}
-    for p in psutil.process_iter():
-        try:
-            if os.getsid(p.pid) != sid:
-                continue
-        except (ProcessLookupError, PermissionError):
-            continue
-        if text := _is_ray(p):
-            out[p.pid] = text
-    return out
-
-
-def _assert_gone(procs: dict[int, str], wait_s: float = 10.0) -> None:
-    """Every process of ``procs`` has exited (zombies waiting for their parent count as exited)."""
-    deadline = time.time() + wait_s
-    while True:
-        left = {}
-        for pid, cmd in procs.items():
-            try:
-                if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
-                    left[pid] = cmd
-            except psutil.NoSuchProcess:
-                pass
-        if not left or time.time() > deadline:
-            break
-        time.sleep(0.2)
+def _assert_gone(procs: dict[int, str]) -> None:
+    left = wait_gone(procs, wait_s=10.0)
     assert not left, f"Ray processes left behind: {left}"
 
 
@@ -81,7 +33,7 @@ def test_two_actors_collect_interleaved_tasks_and_shut_down():
     from kgm3po.train.ray_collect import RayCollector
 
     assert not ray.is_initialized()
-    before = _ray_descendants(os.getpid())
+    before = descendants(os.getpid(), ray_only=True)
     torch.set_num_threads(1)
     cfg = TrainConfig(task="all", agent="impala", obs="camera", num_envs=4, agent_config={"rollout": 8})
     env = make_env(cfg.tasks[0], cfg.robot, obs_mode=cfg.obs)
@@ -92,7 +44,7 @@ def test_two_actors_collect_interleaved_tasks_and_shut_down():
     try:
         assert ray.is_initialized()
         ro, _ = col.collect(agent, rng)
-        ours = {pid: cmd for pid, cmd in _ray_descendants(os.getpid()).items() if pid not in before}
+        ours = {pid: cmd for pid, cmd in descendants(os.getpid(), ray_only=True).items() if pid not in before}
         assert ours, "no Ray process found below this test"
         assert (ro.T, ro.N) == (8, 4) and ro.extras["version"].eq(0).all()
         # actor 0 holds envs 0-1, actor 1 envs 2-3: the tasks interleave as in the trainer's vector env
@@ -136,7 +88,7 @@ def _train(tmp_path: Path, *args: str) -> dict[int, str]:
         seen: dict[int, str] = {}
         deadline = time.time() + 600
         while proc.poll() is None and time.time() < deadline:
-            seen.update(_ray_descendants(proc.pid))
+            seen.update(descendants(proc.pid, ray_only=True))
             time.sleep(0.2)
         proc.wait(timeout=60)
     assert proc.returncode == 0, err.read_text()[-3000:]
@@ -198,5 +150,5 @@ def test_ctrl_c_during_training_leaves_no_ray_processes(tmp_path: Path):
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole foreground group, Ray's processes included
     _, err = proc.communicate(timeout=60)
     assert proc.returncode != 0 and "KeyboardInterrupt" in err
-    left = _ray_procs_of_session(proc.pid)  # the run's own session: nothing of it may be left
+    left = ray_procs_of_session(proc.pid)  # the run's own session: nothing of it may be left
     _assert_gone(left)

@@ -11,13 +11,12 @@ import sys
 import time
 from pathlib import Path
 
-import psutil
 import pytest
 
 from kgm3po.train.plans import PLANS, grid
 from kgm3po.train.reproduce import dry_run, run_state
+from tests.train.processes import descendants, is_ray, wait_gone
 
-RAY_MARKERS = ("raylet", "gcs_server", "ray::", "default_worker", "plasma", "site-packages/ray/")
 SMOKE = ["single-task", "--budget", "smoke", "--seeds", "1", "--tasks", "pick-cube", "--agents", "m3po,kg-m3po"]
 
 
@@ -45,32 +44,6 @@ def test_dry_run_reports_state_and_core_hours(tmp_path: Path):
     assert run_state(tmp_path / "nowhere") == "missing"
 
 
-def _descendants(root: int) -> dict[int, str]:
-    try:
-        kids = psutil.Process(root).children(recursive=True)
-    except psutil.NoSuchProcess:
-        return {}
-    out = {}
-    for p in kids:
-        try:
-            text = f"{p.name()} {' '.join(p.cmdline())}"
-        except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
-            continue
-        out[p.pid] = text[:160]
-    return out
-
-
-def _alive(pids: dict[int, str]) -> dict[int, str]:
-    left = {}
-    for pid, cmd in pids.items():
-        try:
-            if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
-                left[pid] = cmd
-        except psutil.NoSuchProcess:
-            pass
-    return left
-
-
 def _reproduce(out: Path, *extra: str, kill_when=None) -> tuple[int, str, dict[int, str]]:
     """Run ``kgm3po reproduce``, watching its process tree; ``kill_when(out)`` true sends it SIGINT."""
     log = out.parent / f"reproduce-{time.monotonic_ns()}.txt"
@@ -83,7 +56,7 @@ def _reproduce(out: Path, *extra: str, kill_when=None) -> tuple[int, str, dict[i
         seen: dict[int, str] = {}
         deadline = time.time() + 600
         while proc.poll() is None and time.time() < deadline:
-            seen.update(_descendants(proc.pid))
+            seen.update(descendants(proc.pid))
             if kill_when is not None and kill_when(out):
                 proc.send_signal(signal.SIGINT)
                 kill_when = None
@@ -92,26 +65,19 @@ def _reproduce(out: Path, *extra: str, kill_when=None) -> tuple[int, str, dict[i
     return proc.returncode, log.read_text(), seen
 
 
-def _wait_gone(procs: dict[int, str], wait_s: float = 15.0) -> dict[int, str]:
-    deadline = time.time() + wait_s
-    while _alive(procs) and time.time() < deadline:
-        time.sleep(0.2)
-    return _alive(procs)
-
-
 def test_smoke_grid_runs_on_ray_skips_done_runs_resumes_and_reports(tmp_path: Path):
     out = tmp_path / "grid"
     first = grid("single-task", "smoke", seeds=1, tasks=["pick-cube"], agents=["m3po"])[0].directory(out)
     # killed once the first run has a checkpoint: its runs stop with it, nothing of Ray is left
     rc, text, seen = _reproduce(out, kill_when=lambda o: any((first / "checkpoints").glob("ckpt_*.pt")))
     assert rc != 0 and "run again to resume" in text, text[-2000:]
-    assert any(any(m in c for m in RAY_MARKERS) for c in seen.values()), "no Ray process was started"
-    assert not _wait_gone(seen), "processes left behind after the interrupt"
+    assert any(is_ray(c) for c in seen.values()), "no Ray process was started"
+    assert not wait_gone(seen), "processes left behind after the interrupt"
     assert run_state(first) == "partial"
     rc, text, seen = _reproduce(out)
     assert rc == 0, text[-3000:]
     assert text.count("done ") == 2 and "m3po-camera-pick-cube-franka-s0: success" in text
-    assert not _wait_gone(seen)
+    assert not wait_gone(seen)
     summary = (first / "summary.json").read_text()
     assert '"final_score"' in summary and '"core_hours"' in summary and '"commit"' in summary
     rc, text, _ = _reproduce(out)
