@@ -29,7 +29,8 @@ def test_tiny_run_metrics_match_the_recorded_ones(tmp_path: Path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     got, want = _rows(run / "metrics.csv"), _rows(GOLDEN)
     assert [r["step"] for r in got] == [r["step"] for r in want]
-    for key in ("success", "normalized_score", "seed", "task"):
+    for key in ("success", "seed", "task"):
         assert [r[key] for r in got] == [r[key] for r in want], key
-    # float returns: equal here; the tolerance only absorbs another CPU's rounding in the convolutions
-    np.testing.assert_allclose([float(r["return"]) for r in got], [float(r["return"]) for r in want], rtol=1e-3)
+    # equal on the machine that recorded them; the tolerance only absorbs another CPU's float rounding
+    for key in ("return", "normalized_score"):
+        np.testing.assert_allclose([float(r[key]) for r in got], [float(r[key]) for r in want], rtol=1e-3, atol=1e-6)
