@@ -152,7 +152,7 @@ def override(cfg: Any, overrides: Mapping[str, Any] | None, what: str = "") -> A
     """A copy of the dataclass ``cfg`` with ``overrides`` (dotted keys into nested configs) applied, then
     validated. ``what`` names the config in errors (e.g. ``kg-m3po``)."""
     flat = {str(key): value for key, value in (overrides or {}).items()}
-    return validate(_apply(cfg, flat, prefix="", what=what), what=what)
+    return validate(_apply(cfg, flat, prefix="", what=what))
 
 
 def _apply(cfg: Any, flat: dict[str, Any], prefix: str, what: str) -> Any:
@@ -195,7 +195,7 @@ def _apply(cfg: Any, flat: dict[str, Any], prefix: str, what: str) -> Any:
         raise SettingError(str(exc).splitlines()[0]) from None
 
 
-def validate(cfg: Any, what: str = "", prefix: str = "") -> Any:
+def validate(cfg: Any, prefix: str = "") -> Any:
     """Check every field of the dataclass ``cfg`` (nested ones too) against its type, ``bounds`` and
     ``choices``; returns ``cfg``."""
     cls = type(cfg)
@@ -205,7 +205,7 @@ def validate(cfg: Any, what: str = "", prefix: str = "") -> Any:
     for name in _fields(cls):
         value, key = getattr(cfg, name), prefix + name
         if dataclasses.is_dataclass(value) and not isinstance(value, type):
-            validate(value, what, prefix=f"{key}.")
+            validate(value, prefix=f"{key}.")
             continue
         ok, _ = _convert(value, hints[name])
         if not ok:

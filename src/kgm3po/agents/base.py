@@ -36,6 +36,20 @@ class AgentConfig:
         validate(self)
 
 
+CLIPPED_PG_BOUNDS: Bounds = {
+    **AgentConfig.bounds,
+    "gae_lambda": (0.0, 1.0),
+    "clip": (0.0, 1.0),
+    "epochs": (1, None),
+    "minibatches": (1, None),
+    "lr": (0.0, None),
+    "value_coef": (0.0, None),
+    "entropy_coef": (0.0, None),
+    "max_grad_norm": (0.0, None),
+}
+"""Ranges of the settings every clipped-surrogate agent (PPO, M3PO) has."""
+
+
 @runtime_checkable
 class Agent(Protocol):
     """What the trainer calls. ``collector`` says who steps the envs: ``"vector"`` (the trainer's vector env)

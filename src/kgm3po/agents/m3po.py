@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from kgm3po.agents.base import AgentConfig
+from kgm3po.agents.base import CLIPPED_PG_BOUNDS, AgentConfig
 from kgm3po.agents.common import RunningScale, TwoHot, gaussian_entropy, gaussian_log_prob, linear_schedule
 from kgm3po.agents.planner import PlannerConfig, plan
 from kgm3po.agents.returns import clipped_surrogate, gae
@@ -102,17 +102,9 @@ class M3POConfig(AgentConfig):
     reward_coef: float = 0.1
 
     bounds: ClassVar[Bounds] = {
-        **AgentConfig.bounds,
-        "gae_lambda": (0.0, 1.0),
-        "clip": (0.0, 1.0),
+        **CLIPPED_PG_BOUNDS,
         "dual_clip": (0.0, None),
-        "epochs": (1, None),
-        "minibatches": (1, None),
-        "lr": (0.0, None),
         "desired_kl": (0.0, None),
-        "max_grad_norm": (0.0, None),
-        "value_coef": (0.0, None),
-        "entropy_coef": (0.0, None),
         "p_plan_start": (0.0, 1.0),
         "p_plan_end": (0.0, 1.0),
         "p_plan_fraction": (0.0, 1.0),

@@ -21,7 +21,7 @@ import torch
 from torch import nn
 
 from kgm3po.agents.actor_critic import ActorCritic, explained_variance, sample
-from kgm3po.agents.base import AgentConfig
+from kgm3po.agents.base import CLIPPED_PG_BOUNDS, AgentConfig
 from kgm3po.agents.common import gaussian_entropy, gaussian_log_prob
 from kgm3po.agents.returns import clipped_surrogate, gae
 from kgm3po.agents.rollout import Rollout, flatten, index, next_step
@@ -60,15 +60,7 @@ class PPOConfig(AgentConfig):
     """Running mean / std normalisation of the proprio vector."""
 
     bounds: ClassVar[Bounds] = {
-        **AgentConfig.bounds,
-        "gae_lambda": (0.0, 1.0),
-        "clip": (0.0, 1.0),
-        "epochs": (1, None),
-        "minibatches": (1, None),
-        "lr": (0.0, None),
-        "value_coef": (0.0, None),
-        "entropy_coef": (0.0, None),
-        "max_grad_norm": (0.0, None),
+        **CLIPPED_PG_BOUNDS,
         "target_kl": (0.0, None),
         "hidden": (1, None),
     }

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from kgm3po.envs.manip_env import OBS_MODES
@@ -459,12 +460,8 @@ def _cmd_eval(args: argparse.Namespace) -> None:
     from kgm3po.train.trainer import load_run
 
     cfg, agent = load_run(args.run)
-    settings = dict(cfg.env_settings)
     split = args.split or cfg.split
-    if split != "train":
-        settings["split"] = split
-    else:
-        settings.pop("split", None)
+    settings = replace(cfg, split=split).env_settings
     res = {t: evaluate_agent(agent, t, cfg.robot, args.episodes, cfg.obs, settings) for t in cfg.tasks}
     out = {
         "run": str(args.run),

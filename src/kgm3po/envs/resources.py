@@ -31,7 +31,7 @@ def check_fits(num_envs: int, obs_mode: str, workers: int | None = None, what: s
     have = psutil.virtual_memory().available // 2**20
     if need > HEADROOM * have:
         per = ENV_MIB.get(obs_mode, max(ENV_MIB.values()))
-        most = max(int((HEADROOM * have - (workers or os.cpu_count() or 1) * WORKER_BASE_MIB) // per), 0)
+        most = max(int((HEADROOM * have - (need - num_envs * per)) // per), 0)  # the workers' base stays
         raise ValueError(
             f"{what} {num_envs} with obs {obs_mode} needs about {need:,} MiB but {have:,} MiB are available; "
             f"at most about {most} envs fit"

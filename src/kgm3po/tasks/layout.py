@@ -143,14 +143,3 @@ def _first_fit(grid: np.ndarray, ok0: np.ndarray, radii: np.ndarray, order: list
 def _pair(x: np.ndarray | tuple[float, ...]) -> tuple[float, float]:
     a = np.asarray(x, dtype=np.float64).reshape(2)
     return float(a[0]), float(a[1])
-
-
-def sample_layout(
-    rng: np.random.Generator,
-    radii: list[float],
-    low: np.ndarray,
-    high: np.ndarray,
-    forbid: tuple[np.ndarray, np.ndarray] | None = None,
-) -> np.ndarray:
-    """xy centres for objects of the given footprint radii in ``[low, high]`` (see ``LayoutRegion.sample``)."""
-    return LayoutRegion.of("objects", radii, low, high, forbid).sample(rng)

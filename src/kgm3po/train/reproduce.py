@@ -60,13 +60,13 @@ def core_hours(spec: RunSpec) -> float:
 
 def dry_run(specs: list[RunSpec], out: Path) -> list[str]:
     """One line per run: state, estimated core-hours, directory; then the totals."""
-    lines, todo = [], 0.0
+    lines, todo, done = [], 0.0, 0
     for spec in specs:
         state = run_state(spec.directory(out))
         hours = core_hours(spec)
+        done += state == "done"
         todo += 0.0 if state == "done" else hours
         lines.append(f"{state:8s} {hours:8.2f} core-h  {spec.directory(out)}")
-    done = sum(1 for s in specs if run_state(s.directory(out)) == "done")
     lines.append(f"{len(specs)} runs: {done} done, {len(specs) - done} to run, about {todo:.1f} core-hours left")
     return lines
 
