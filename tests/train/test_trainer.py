@@ -50,6 +50,10 @@ def test_train_then_eval(tmp_path: Path, agent: str):
     assert list((run / "tensorboard").iterdir()) and len(list((run / "checkpoints").glob("ckpt_*.pt"))) == 2
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["agent"] == agent and cfg["obs"] == ("camera+kg" if agent == "kg-m3po" else "camera")
+    tree = json.loads((run / "settings.json").read_text())  # every setting, defaults filled in
+    assert tree["agent"]["size"] == "tiny" and tree["agent"]["rollout"] == 8 and tree["agent"]["plan"]["horizon"] >= 1
+    assert (tree["graph"] is not None) == (agent == "kg-m3po") and tree["run"]["steps"] == 32
+    assert tree["env"]["reward_weights"] == cfg["reward_weights"] and tree["curriculum"]
     rows = list(csv.DictReader((run / "metrics.csv").open()))
     assert [r["step"] for r in rows] == ["16", "32"] and set(rows[0]) >= {"step", "return", "success", "seed"}
     summary = json.loads((run / "eval.json").read_text())

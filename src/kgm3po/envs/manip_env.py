@@ -16,7 +16,7 @@ from kgm3po.sim.rendering import RENDER_MODES
 from kgm3po.sim.robots import ROBOTS
 from kgm3po.sim.scene import SCAN_CAMERAS, WRIST_CAMERA, CameraConfig, SceneBuilder, SimConfig
 from kgm3po.tasks import TASK_ORDER, TaskConfig, task_class
-from kgm3po.tasks.curriculum import CurriculumManager, CurriculumTargets, CurriculumTerm, reward_weight
+from kgm3po.tasks.curriculum import CurriculumManager, CurriculumTargets, CurriculumTerm, without_pinned
 from kgm3po.tasks.curriculum import preset_terms as curriculum_presets
 from kgm3po.tasks.events import EventManager, EventTerm
 from kgm3po.tasks.rewards import RewardContext, RewardManager
@@ -101,8 +101,7 @@ class ManipulationEnv(gym.Env):
             self.task.recoloured_geoms(self.sim),
         )
         cterms = curriculum_presets(curriculum) if isinstance(curriculum, str) else list(curriculum)
-        # an explicit weight pins its term: a curriculum schedule would overwrite it at every progress update
-        cterms = [t for t in cterms if t.fn is not reward_weight or t.params["term"] not in (reward_weights or {})]
+        cterms = without_pinned(cterms, tuple(reward_weights or {}))
         self.curriculum = CurriculumManager(cterms, CurriculumTargets(self.task, self.rewards, self.events))
         self.randomisation = randomisation if isinstance(randomisation, str) else "custom"
         self.horizon = self.task.horizon

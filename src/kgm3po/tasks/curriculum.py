@@ -7,7 +7,7 @@ domain-randomisation range scale, or a reward weight.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -95,3 +95,14 @@ def preset_terms(preset: str) -> list[CurriculumTerm]:
     if preset not in PRESETS:
         raise ValueError(f"unknown curriculum preset {preset!r}; valid presets: {', '.join(PRESETS)}")
     return [] if preset == "none" else default_terms()
+
+
+def without_pinned(terms: list[CurriculumTerm], pinned: Collection[str]) -> list[CurriculumTerm]:
+    """The terms less the reward-weight schedules of the ``pinned`` reward terms: an explicit weight pins its
+    term, and a schedule would overwrite it at every progress update."""
+    return [t for t in terms if t.fn is not reward_weight or t.params["term"] not in pinned]
+
+
+def describe(terms: list[CurriculumTerm]) -> list[dict[str, Any]]:
+    """The terms as JSON-ready records (the function by name)."""
+    return [{"name": t.name, "fn": t.fn.__name__, "params": dict(t.params)} for t in terms]

@@ -36,7 +36,7 @@ from kgm3po.train.run_log import read_metrics
 THRESHOLD = 600.0
 BOOTSTRAP_REPS = 2000
 PAIR = (("m3po", "camera"), ("kg-m3po", "camera+kg"))
-COMPACT_FILES = ("config.json", "metrics.csv", "eval.json", "summary.json", "eval-novel.json")
+COMPACT_FILES = ("config.json", "settings.json", "metrics.csv", "eval.json", "summary.json", "eval-novel.json")
 """What a committed result keeps of a run directory (no checkpoints, no TensorBoard)."""
 
 

@@ -31,9 +31,10 @@ from tqdm import tqdm
 from kgm3po.agents import AGENTS, agent_config, agent_obs, make_agent
 from kgm3po.envs.registry import make_env
 from kgm3po.envs.resources import check_fits
-from kgm3po.knowledge.config import kg_config
+from kgm3po.knowledge.config import KGConfig, kg_config
 from kgm3po.settings import Bounds, validate
 from kgm3po.tasks import SPLITS, TASK_ORDER, task_class
+from kgm3po.tasks.curriculum import describe, preset_terms, without_pinned
 from kgm3po.train.checkpoint import CheckpointManager, capture_rng, load_checkpoint, restore_rng, save_checkpoint
 from kgm3po.train.collect import VectorCollector
 from kgm3po.train.curves import run_record
@@ -55,6 +56,9 @@ MUST_MATCH = [
     "kg",
     "split",
 ]
+
+SETTINGS_NAME = "settings.json"
+"""Every setting of a run with its defaults, nested (``TrainConfig.settings_tree``)."""
 
 LEVEL_SHARE = 0.5
 """What the training envs' dense level terms (``proximity`` and ``holding``, equal weights) are worth together
@@ -156,6 +160,27 @@ class TrainConfig:
         return _agent_settings(self.agent, json.dumps(self.agent_config, sort_keys=True, default=str))
 
     @property
+    def kg_settings(self) -> KGConfig | None:
+        """The scene graph's config (defaults with ``kg`` applied), or None when the run has no graph."""
+        return kg_config(self.kg) if self.obs == "camera+kg" else None
+
+    def settings_tree(self) -> dict[str, Any]:
+        """Every setting of the run, defaults included, as one nested tree: ``run`` (this config's own fields),
+        ``agent`` (its encoder and planner nested), ``graph`` (perception, relations, amodal nested; None
+        without a graph), ``env`` and ``curriculum``. Written to ``settings.json`` so a reader sees each value a
+        run used without knowing the defaults of the version that made it; ``config.json`` keeps what was
+        asked, which is what a resume is checked against."""
+        kg = self.kg_settings
+        own = {k: v for k, v in asdict(self).items() if k not in ("agent_config", "kg", "reward_weights", "randomisation", "split", "curriculum")}
+        return {
+            "run": own,
+            "agent": asdict(self.agent_settings),
+            "graph": asdict(kg) if kg is not None else None,
+            "env": {"randomisation": self.randomisation, "split": self.split, "reward_weights": self.reward_weights},
+            "curriculum": describe(without_pinned(preset_terms(self.curriculum), tuple(self.reward_weights))),
+        }
+
+    @property
     def env_settings(self) -> dict[str, Any]:
         """What every env of the run is built with besides task, robot and obs mode (evaluation envs too)."""
         out: dict[str, Any] = {"randomisation": self.randomisation}
@@ -200,6 +225,7 @@ def train(cfg: TrainConfig, out: Path | None = None, resume: bool = False, progr
             raise ValueError(f"{out} already holds a run; pass --resume to continue it, or choose another --out")
         run_dir = make_run_dir(out, f"{cfg.agent}-{cfg.task}-{cfg.robot}")
         save_config(run_dir, asdict(cfg))
+    write_json(run_dir / SETTINGS_NAME, cfg.settings_tree())
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     return _loop(cfg, run_dir, rng, resume, progress)
