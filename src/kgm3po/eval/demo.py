@@ -20,7 +20,7 @@ def record_episode(env: ManipulationEnv, policy: str, seed: int, path: Path) -> 
     """One episode rendered in full quality (wrist | scan view) to an MP4 at the control rate."""
     frames: list[np.ndarray] = []
     summary = run_episodes(
-        env.task.task_id, env.robot_name, policy, 1, seed=seed, env=env, on_step=lambda e: frames.append(e.render())
+        env.task.task_id, env.robot_name, policy, 1, seed=seed, env=env, on_step=lambda e, _: frames.append(e.render())
     )
     imageio.mimwrite(path, frames, fps=env.metadata["render_fps"], macro_block_size=1)
     return {"frames": len(frames), "success": summary.successes[0], "return": summary.returns[0]}

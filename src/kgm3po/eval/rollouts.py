@@ -50,6 +50,21 @@ def policy_fn(env: ManipulationEnv, policy: str, seed: int) -> tuple[Callable[[]
 
 
 @dataclass
+class Transition:
+    """What ``play`` shows ``on_step``: the observation after the reset (``action`` None) or after a step."""
+
+    episode: int
+    step: int
+    obs: dict[str, Any]
+    action: np.ndarray | None
+    reward: float
+    info: dict[str, Any]
+
+
+StepHook = Callable[[ManipulationEnv, Transition], None]
+
+
+@dataclass
 class EpisodeStats:
     """Per-episode results of ``play``."""
 
@@ -63,7 +78,7 @@ def play(
     act: Callable[[dict], np.ndarray],
     seeds: list[int],
     on_reset: Callable[[], None] = lambda: None,
-    on_step: Callable[[ManipulationEnv], None] | None = None,
+    on_step: StepHook | None = None,
     frames: list[np.ndarray] | None = None,
     bar: Any = None,
 ) -> EpisodeStats:
@@ -72,19 +87,20 @@ def play(
     the first episode; ``bar`` (tqdm) shows the running success."""
     stats = EpisodeStats([], [], [])
     for k, seed in enumerate(seeds):
-        obs, _ = env.reset(seed=seed)
+        obs, info = env.reset(seed=seed)
         on_reset()
         if on_step:
-            on_step(env)
+            on_step(env, Transition(k, 0, obs, None, 0.0, info))
         total, steps, info = 0.0, 0, {"success": False}
         while True:
             if frames is not None and k == 0:
                 frames.append(env.render())
-            obs, r, term, trunc, info = env.step(act(obs))
+            action = act(obs)
+            obs, r, term, trunc, info = env.step(action)
             total += float(r)
             steps += 1
             if on_step:
-                on_step(env)
+                on_step(env, Transition(k, steps, obs, action, float(r), info))
             if term or trunc:
                 break
         stats.returns.append(total)
@@ -104,7 +120,7 @@ def run_episodes(
     seed: int = 0,
     progress: bool = False,
     env: ManipulationEnv | None = None,
-    on_step: Callable[[ManipulationEnv], None] | None = None,
+    on_step: StepHook | None = None,
     **env_kwargs,
 ) -> RolloutSummary:
     """Roll out ``episodes`` episodes (episode k is reset with seed ``seed + k``)."""

@@ -108,6 +108,8 @@ class PerceptionSource(GraphSource):
         """... and the gripper opening."""
         self.mounts: dict[str, tuple[str, np.ndarray]] = {}
         """Mounted part -> (the openable part it is mounted on, that part's slide axis), from ``amodal``."""
+        self.held: str | None = None
+        """The object last found held while the hand moved (None: none); what a viewer shows as ``held``."""
 
     def reset(self, wrist: Frame) -> dict[str, Belief]:
         self.fusion.clear()
@@ -119,6 +121,7 @@ class PerceptionSource(GraphSource):
         self._complete()
         self._visibility(seen.pixels, 0)
         self.tool, self.opening = self._tool(), self.world.sim.gripper_opening()
+        self.held = None
         return self.beliefs
 
     def _tool(self) -> np.ndarray:
@@ -167,7 +170,7 @@ class PerceptionSource(GraphSource):
         carried = tool - self.tool
         self.tool = tool
         if np.linalg.norm(carried) > 1e-4:  # held objects move with the hand; the tracker then refines them
-            held = self._held(tool - carried)
+            held = self.held = self._held(tool - carried)
             if held is not None:
                 moves = [(held, carried)]
                 if held in self.mounts:  # a handle pulled: its drawer slides along its axis by as much

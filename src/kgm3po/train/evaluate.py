@@ -18,6 +18,22 @@ EVAL_SEED = 100_000
 """Evaluation episodes use seeds EVAL_SEED + i, disjoint from training's."""
 
 
+class AgentPolicy:
+    """A trained agent as an episode policy: ``policy(obs)`` gives its deterministic action for one env and
+    keeps the agent's value estimate of that observation in ``value`` (None where the agent has none)."""
+
+    def __init__(self, agent: Any) -> None:
+        self.agent = agent
+        self.value: float | None = None
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        with torch.no_grad():
+            action, extras = self.agent.act(obs_to_torch(obs, add_batch_dim=True), deterministic=True)
+        value = extras.get("value") if isinstance(extras, dict) else None
+        self.value = float(value.reshape(-1)[0]) if value is not None else None
+        return action[0]
+
+
 def evaluate_agent(
     agent: Any,
     task: str,
@@ -33,12 +49,7 @@ def evaluate_agent(
     env = env or make_env(task, robot, obs_mode=obs_mode, **(env_kwargs or {}))
     frames: list[np.ndarray] | None = [] if video is not None else None
 
-    def act(obs: dict) -> np.ndarray:
-        with torch.no_grad():
-            action, _ = agent.act(obs_to_torch(obs, add_batch_dim=True), deterministic=True)
-        return action[0]
-
-    stats = play(env, act, [EVAL_SEED + ep for ep in range(episodes)], frames=frames)
+    stats = play(env, AgentPolicy(agent), [EVAL_SEED + ep for ep in range(episodes)], frames=frames)
     returns, successes, lengths = stats.returns, stats.successes, stats.lengths
     if video is not None and frames:
         video.parent.mkdir(parents=True, exist_ok=True)

@@ -171,7 +171,8 @@ class TrainConfig:
         run used without knowing the defaults of the version that made it; ``config.json`` keeps what was
         asked, which is what a resume is checked against."""
         kg = self.kg_settings
-        own = {k: v for k, v in asdict(self).items() if k not in ("agent_config", "kg", "reward_weights", "randomisation", "split", "curriculum")}
+        branches = ("agent_config", "kg", "reward_weights", "randomisation", "split", "curriculum")
+        own = {k: v for k, v in asdict(self).items() if k not in branches}
         return {
             "run": own,
             "agent": asdict(self.agent_settings),
