@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# One-command set-up: Mesa's EGL/OSMesa libraries for headless rendering (Debian/Ubuntu, when missing),
-# a virtual environment in .venv, and kgm3po with its test tools. PyTorch is pinned to 2.13.0 (CPU).
+# One-command set-up: Mesa's EGL/OSMesa libraries for headless rendering and Chromium for the viewer's
+# browser test (Debian/Ubuntu, when missing), a virtual environment in .venv, and kgm3po with its test tools.
+# PyTorch is pinned to 2.13.0 (CPU).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -8,10 +9,15 @@ PY=${PYTHON:-python3.11}
 command -v "$PY" >/dev/null 2>&1 || PY=python3
 
 need_gl() { ! ldconfig -p 2>/dev/null | grep -q "libEGL.so.1" || ! ldconfig -p 2>/dev/null | grep -q "libOSMesa.so"; }
-if need_gl && command -v apt-get >/dev/null 2>&1; then
+need_chromium() { ! command -v chromium >/dev/null 2>&1 && ! command -v chromium-browser >/dev/null 2>&1; }
+if (need_gl || need_chromium) && command -v apt-get >/dev/null 2>&1; then
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   $SUDO apt-get update -qq
-  $SUDO apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6 >/dev/null
+  PKGS=""
+  if need_gl; then PKGS="libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6"; fi
+  if need_chromium; then PKGS="$PKGS chromium"; fi
+  # shellcheck disable=SC2086
+  $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $PKGS >/dev/null
 fi
 
 [ -d .venv ] || "$PY" -m venv .venv

@@ -59,6 +59,16 @@ def _seed(value: str) -> int:
     return n
 
 
+def _port(value: str) -> int:
+    try:
+        port = int(value)
+    except ValueError:
+        port = 0
+    if not 1024 <= port <= 65534:
+        raise argparse.ArgumentTypeError(f"must be an integer in 1024..65534, got {value!r}")
+    return port
+
+
 def _positive(name: str):
     def parse(value: str) -> int:
         try:
@@ -260,6 +270,21 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", type=Path, required=True, help="output folder (report.md, .tex, .csv, .png, index.html)")
     rep.add_argument("--export", type=Path, default=None, help="also copy the runs' compact files (config, metrics, "
                      "eval, summary) here, keeping their layout under the first RUNS folder")  # fmt: skip
+
+    vw = sub.add_parser("view", help="record episodes and their scene graph for Rerun's viewer (.rrd, or --serve)")
+    vw.add_argument("--task", type=_choice("task", list(TASKS)), default=None, help="default: pick-cube, or the run's")
+    vw.add_argument("--robot", type=_choice("robot", list(ROBOTS)), default=None, help="default: franka, or the run's")
+    vw.add_argument("--policy", default="expert", help="expert, random, or a run directory (its trained policy)")
+    vw.add_argument("--run", type=Path, default=None, help="a run directory: one evaluation episode of its newest "
+                    "checkpoint, with the run's learning curves")  # fmt: skip
+    vw.add_argument("--seed", type=_seed, default=None, help="first episode's seed (default 0; a trained policy: "
+                    "the evaluation seeds)")  # fmt: skip
+    vw.add_argument("--episodes", type=_positive("--episodes"), default=1, help="one recording each")
+    vw.add_argument("--obs", type=_choice("obs mode", ["camera", "camera+kg"]), default="camera+kg",
+                    help="expert / random: camera+kg records the graph's belief, camera does not")  # fmt: skip
+    vw.add_argument("--out", type=Path, default=None, help="the .rrd file (default under runs/view/, or RUN/view.rrd)")
+    vw.add_argument("--serve", action="store_true", help="serve the web viewer on localhost and print its URL")
+    vw.add_argument("--port", type=_port, default=None, help="with --serve: HTTP port (default 9090; gRPC on P + 1)")
 
     g = sub.add_parser("embed-goals", help="rebuild the shipped goal-embedding table from every task's templates")
     g.add_argument("--out", type=Path, default=None)
@@ -482,6 +507,36 @@ def _cmd_eval(args: argparse.Namespace) -> None:
             )
 
 
+def _cmd_view(args: argparse.Namespace) -> None:
+    from kgm3po.view.session import record, serve, stop
+
+    if args.port is not None and not args.serve:
+        raise UsageError("--port goes with --serve")
+    policy = str(args.run) if args.run is not None else args.policy
+    if args.run is not None and args.policy != "expert":
+        raise UsageError("give --run or --policy, not both")
+    if args.out is not None:
+        out = args.out
+    elif args.run is not None:
+        out = args.run / "view.rrd"
+    else:
+        name = Path(policy).name if policy not in ("expert", "random") else policy
+        out = Path("runs/view") / f"{args.task or 'pick-cube'}-{args.robot or 'franka'}-{name}-s{args.seed or 0}.rrd"
+    rec = record(out, policy, args.task, args.robot, args.seed, args.episodes, args.obs, curves_of=args.run)
+    wins = sum(rec.successes)
+    print(f"{rec.policy} on {rec.env_id}: {rec.episodes} episode(s), {wins} succeeded, steps {rec.steps}")
+    print(f"recording in {rec.path}; open it with: rerun {rec.path}")
+    if args.serve:
+        proc, url = serve(rec.path, args.port or 9090)
+        print(f"web viewer at {url}  (Ctrl-C stops it)", flush=True)
+        try:
+            proc.wait()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            stop(proc)
+
+
 def _cmd_embed_goals(args: argparse.Namespace) -> None:
     from kgm3po.envs.language import encode_with_model, shipped_table_path, write_table
 
@@ -547,6 +602,7 @@ COMMANDS = {
     "eval": _cmd_eval,
     "reproduce": _cmd_reproduce,
     "report": _cmd_report,
+    "view": _cmd_view,
 }
 
 
