@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -529,6 +530,7 @@ def _cmd_view(args: argparse.Namespace) -> None:
     if args.serve:
         proc, url = serve(rec.path, args.port or 9090)
         print(f"web viewer at {url}  (Ctrl-C stops it)", flush=True)
+        signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))  # a kill ends the viewer binary too
         try:
             proc.wait()
         except KeyboardInterrupt:
