@@ -162,3 +162,15 @@ def test_training_envs_weight_the_level_terms_by_the_agents_discount_unless_over
     cfg = TrainConfig(reward_weights={"proximity": 0.0, "collision": -0.05})
     assert cfg.reward_weights == {"proximity": 0.0, "holding": 0.5, "collision": -0.05}
     assert TrainConfig(**{**vars(cfg)}).reward_weights == cfg.reward_weights  # a resumed config is unchanged
+
+
+def test_task_slots_are_recorded_and_bounded():
+    from kgm3po.tasks import TASK_ORDER
+    from kgm3po.train.trainer import TrainConfig
+
+    assert TrainConfig().task_slots == len(TASK_ORDER)  # fixed when the run is made, written to config.json
+    assert TrainConfig(task="pick-place", task_slots=2).task_slots == 2
+    assert TrainConfig(task="all", task_slots=3).tasks == list(TASK_ORDER[:3])
+    with pytest.raises(ValueError, match="task_slots must be in 2..") as err:
+        TrainConfig(task="pick-place", task_slots=1)
+    assert len(str(err.value).splitlines()) == 1

@@ -31,6 +31,7 @@ class ActorCritic(nn.Module):
     ) -> None:
         """``task_embedding`` 0 concatenates the task one-hot; > 0 learns an embedding of that width (max-norm 1)."""
         super().__init__()
+        self.num_tasks = num_tasks
         self.encoder = ObservationEncoder(obs_space, EncoderConfig(use_graph="graph" in obs_space.spaces))
         self.norm = RunningNorm(self.encoder.proprio_dim) if normalize_obs else None
         self.task_emb = nn.Embedding(num_tasks, task_embedding, max_norm=1.0) if task_embedding else None
@@ -49,7 +50,7 @@ class ActorCritic(nn.Module):
 
     def features(self, obs: dict) -> torch.Tensor:
         """``x = [s ‖ task]`` of a batch."""
-        task = obs["task_id"].float()
+        task = obs["task_id"][..., : self.num_tasks].float()  # tasks registered later sit beyond the slots
         t = self.task_emb(task.argmax(-1)) if self.task_emb is not None else task
         return torch.cat([self.encoder(self.normalize(obs)), t], -1)
 

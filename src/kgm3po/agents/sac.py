@@ -180,13 +180,15 @@ class Critic(nn.Module):
     ) -> None:
         super().__init__()
         self.encoder = ObservationEncoder(obs_space, encoder)
+        self.num_tasks = num_tasks
+        """Task slots read from the one-hot (tasks registered later sit beyond them)."""
         self.feature_dim = self.encoder.out_dim + num_tasks
         self.q1 = mlp(self.feature_dim + action_dim, hidden, 1)
         self.q2 = mlp(self.feature_dim + action_dim, hidden, 1)
 
     def features(self, obs: dict) -> torch.Tensor:
         """``x = [s ‖ task one-hot]`` of a batch."""
-        return torch.cat([self.encoder(obs), obs["task_id"].float()], -1)
+        return torch.cat([self.encoder(obs), obs["task_id"][..., : self.num_tasks].float()], -1)
 
     def q(self, x: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         xa = torch.cat([x, action], -1)

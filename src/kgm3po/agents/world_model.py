@@ -78,7 +78,7 @@ class WorldModel(nn.Module):
             self.mu[-1].bias.zero_()
 
     def task(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.task_emb(obs["task_id"].argmax(-1))
+        return self.task_emb(obs["task_id"][..., : self.task_emb.num_embeddings].argmax(-1))
 
     def encode(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """(z, e) of a batch of observations."""

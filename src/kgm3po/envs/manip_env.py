@@ -139,6 +139,10 @@ class ManipulationEnv(gym.Env):
         self.task.reset(self.sim, self.np_random)
         self.events.reset(self.np_random, seeded=seed is not None)  # after the task's layout; runs mj_forward
         self.sim.controller.reset(self.sim.data)
+        if self.task.changes_after_scan:
+            if self.kg is not None:
+                self.kg.prescan()  # the scan views see the scene before the task changes it
+            self.task.after_scan(self.sim)
         self._steps = 0
         self._goal_vec = embed(self.task.goal).astype(np.float32)
         self._eval = self.task.evaluate(self.sim)

@@ -56,6 +56,13 @@ class OnlineGraph:
         """The wrist frame of the latest reset / step (what a reference graph can be fed)."""
 
     # ---------------------------------------------------------------- lifecycle
+    def prescan(self) -> None:
+        """Look through the scan views now; the next ``reset`` scans again and keeps both (a task that changes
+        the scene after its scan, e.g. covers lowered onto cubes, leaves what was seen before as beliefs)."""
+        self.objects = self.world.task.scene_objects(self.world.sim)
+        self.source.bind_objects(self.objects)
+        self.source.prescan()
+
     def reset(self, wrist: Frame, rng: np.random.Generator) -> None:
         t0 = time.perf_counter()
         self.last_frame = wrist

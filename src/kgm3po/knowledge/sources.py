@@ -58,6 +58,9 @@ class GraphSource(ABC):
         self.movable = {self.ids[n] for n, info in objects.items() if "movable" in info.affordances}
         self.affordances = {n: info.affordances for n, info in objects.items()}
 
+    def prescan(self) -> None:  # noqa: B027 - optional hook
+        """Take the scan views before the task changes the scene (``OnlineGraph.prescan``)."""
+
     @abstractmethod
     def reset(self, wrist: Frame) -> dict[str, Belief]:
         """Initial beliefs at step 0 (``wrist``: the first wrist frame with depth and segmentation)."""
@@ -108,11 +111,21 @@ class PerceptionSource(GraphSource):
         """... and the gripper opening."""
         self.mounts: dict[str, tuple[str, np.ndarray]] = {}
         """Mounted part -> (the openable part it is mounted on, that part's slide axis), from ``amodal``."""
+        self.prescanned = False
+        """True between ``prescan`` and the ``reset`` it precedes."""
         self.held: str | None = None
         """The object last found held while the hand moved (None: none); what a viewer shows as ``held``."""
 
-    def reset(self, wrist: Frame) -> dict[str, Belief]:
+    def prescan(self) -> None:
         self.fusion.clear()
+        for cam in SCAN_CAMERAS:
+            self.fusion.observe(self.view(cam))
+        self.prescanned = True
+
+    def reset(self, wrist: Frame) -> dict[str, Belief]:
+        if not self.prescanned:
+            self.fusion.clear()
+        self.prescanned = False  # a prescan's clouds stay: what the covers now hide keeps its points
         for cam in SCAN_CAMERAS:
             self.fusion.observe(self.view(cam))
         seen = self.fusion.observe(self.wrist_view(wrist))

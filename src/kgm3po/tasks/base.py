@@ -116,6 +116,8 @@ class Task(ABC):
     """CamelCase name used in env ids, e.g. ``PickCube``."""
     horizon: ClassVar[int]
     partially_observable: ClassVar[bool] = False
+    changes_after_scan: ClassVar[bool] = False
+    """True when ``after_scan`` changes the scene between the reset's scan views and the first observation."""
     goal_templates: ClassVar[tuple[str, ...]]
     config_cls: ClassVar[type[TaskConfig]] = TaskConfig
     home_tcp_pos: ClassVar[tuple[float, float, float]] = (0.45, 0.0, 0.22)
@@ -174,6 +176,10 @@ class Task(ABC):
     @abstractmethod
     def reset(self, sim: MujocoBackend, rng: np.random.Generator) -> None:
         """Randomise the scene (the robot is already at home) and set ``self.goal``."""
+
+    def after_scan(self, sim: MujocoBackend) -> None:  # noqa: B027 - optional hook
+        """Change the scene after the scene graph's scan views and before the first observation (a task with
+        ``changes_after_scan``; shell-pick lowers its covers here)."""
 
     @abstractmethod
     def evaluate(self, sim: MujocoBackend) -> dict[str, float]:

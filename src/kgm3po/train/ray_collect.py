@@ -46,7 +46,6 @@ class _Actor:
     def __init__(self, cfg: Any, index: int, num_envs: int, seed: int) -> None:
         from kgm3po.agents import make_agent
         from kgm3po.envs.vector import BatchedVectorEnv
-        from kgm3po.tasks import TASK_ORDER
 
         torch.set_num_threads(1)
         torch.manual_seed(seed)
@@ -55,7 +54,7 @@ class _Actor:
         self.venv = BatchedVectorEnv(fns, num_workers=0)
         action_dim = self.venv.single_action_space.shape[0]
         self.agent = make_agent(
-            cfg.agent, self.venv.single_observation_space, action_dim, len(TASK_ORDER), config=cfg.agent_settings
+            cfg.agent, self.venv.single_observation_space, action_dim, cfg.task_slots, config=cfg.agent_settings
         )
         self.stepper = RolloutStepper(self.venv, seed)
 

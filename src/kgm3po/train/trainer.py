@@ -20,7 +20,7 @@ import json
 import os
 import time
 from collections import deque
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -55,7 +55,11 @@ MUST_MATCH = [
     "agent_config",
     "kg",
     "split",
+    "task_slots",
 ]
+
+LEGACY_TASK_SLOTS = 5
+"""Task slots of a run whose config.json predates ``task_slots``: five tasks existed then."""
 
 SETTINGS_NAME = "settings.json"
 """Every setting of a run with its defaults, nested (``TrainConfig.settings_tree``)."""
@@ -126,9 +130,18 @@ class TrainConfig:
     """Scene-graph setting overrides (``KGConfig`` fields, dotted keys: ``{"noise": "high"}``; on the command
     line ``--set kg.noise=high``) of the training and evaluation envs; only with obs ``camera+kg``."""
 
+    task_slots: int = 0
+    """Entries of the task one-hot the networks read (0: one per registered task, fixed when the run is made).
+    A task added later takes the next slot, so runs made before it still load and act on their tasks."""
+
     def __post_init__(self) -> None:
         if self.task != "all":
             task_class(self.task)
+        self.task_slots = self.task_slots or len(TASK_ORDER)
+        needed = max(TASK_ORDER.index(t) for t in self.tasks) + 1
+        if not needed <= self.task_slots <= len(TASK_ORDER):
+            valid = f"{needed}..{len(TASK_ORDER)}"
+            raise ValueError(f"task_slots must be in {valid} for task {self.task}, got {self.task_slots}")
         if self.split not in SPLITS:
             raise ValueError(f"unknown split {self.split!r}; valid splits: {', '.join(SPLITS)}")
         self.obs = agent_obs(self.agent, self.obs or None)
@@ -193,7 +206,7 @@ class TrainConfig:
 
     @property
     def tasks(self) -> list[str]:
-        return list(TASK_ORDER) if self.task == "all" else [self.task]
+        return list(TASK_ORDER[: self.task_slots]) if self.task == "all" else [self.task]
 
 
 @functools.lru_cache(maxsize=32)
@@ -217,7 +230,10 @@ def train(cfg: TrainConfig, out: Path | None = None, resume: bool = False, progr
         if out is None or not (out / "config.json").is_file():
             raise ValueError(f"--resume needs the run directory of an earlier run, got {out}")
         # a setting added after the run was made (absent from its config.json) must still have its default
-        saved, given, default = load_config(out), asdict(cfg), asdict(TrainConfig())
+        saved = load_config(out)
+        if "task_slots" not in saved:
+            cfg = replace(cfg, task_slots=LEGACY_TASK_SLOTS)
+        given, default = asdict(cfg), asdict(TrainConfig())
         check_resume(out, given, [k for k in MUST_MATCH if k in saved or given[k] != default[k]])
         run_dir = out
         save_config(run_dir, asdict(cfg))  # the must-match keys agree; the budget may have been extended
@@ -262,7 +278,7 @@ def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) ->
     collector = _collector(cfg, agent_kind, cfg.seed + 10_000 * prog.resets)  # first: it gives the spaces
     try:
         agent = make_agent(
-            cfg.agent, collector.observation_space, collector.action_dim, len(TASK_ORDER), config=cfg.agent_settings
+            cfg.agent, collector.observation_space, collector.action_dim, cfg.task_slots, config=cfg.agent_settings
         )
         if state is not None:
             agent.load_state_dict(state["agent"])
@@ -413,10 +429,10 @@ def export_policy(run_dir: Path, dest: Path) -> Path:
 def load_run(run_dir: Path) -> tuple[TrainConfig, Any]:
     """The config and the agent of a run directory: its newest checkpoint, else its exported ``policy.pt``."""
     raw = load_config(run_dir)
-    cfg = TrainConfig(**raw)
+    cfg = TrainConfig(**{"task_slots": LEGACY_TASK_SLOTS, **raw})
     env = make_env(cfg.tasks[0], cfg.robot, obs_mode=cfg.obs, **cfg.env_settings)
     agent = make_agent(
-        cfg.agent, env.observation_space, env.action_space.shape[0], len(TASK_ORDER), config=cfg.agent_settings
+        cfg.agent, env.observation_space, env.action_space.shape[0], cfg.task_slots, config=cfg.agent_settings
     )
     env.close()
     state = CheckpointManager(run_dir / "checkpoints").load_latest()
