@@ -19,7 +19,8 @@ def kgm3po(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 def test_envs_lists_ids():
     out = kgm3po("envs").stdout.split()
-    assert len(out) == 10 and "kgm3po/PickCube-Franka-v0" in out and "kgm3po/POPickPlace-UR5e-v0" in out
+    assert len(out) == 12 and "kgm3po/PickCube-Franka-v0" in out and "kgm3po/ShellPick-UR5e-v0" in out
+    assert "kgm3po/POPickPlace-UR5e-v0" in out
 
 
 @pytest.mark.parametrize("task", ["pick-place", "open-cabinet", "po-pick", "po-pick-place"])

@@ -17,7 +17,7 @@ TASK_ROBOTS = [(t, r) for t in TASKS for r in ("franka", "ur5e")]
 
 
 def test_ten_env_ids_registered():
-    assert len(IDS) == 10
+    assert len(IDS) == 12
     for task in ("PickCube", "PickPlace", "OpenCabinet", "POPick", "POPickPlace"):
         for robot in ("Franka", "UR5e"):
             assert f"kgm3po/{task}-{robot}-v0" in gym.registry
@@ -89,7 +89,7 @@ def test_observation_layout(camera_env):
     assert obs["rgb"].shape == (3, 64, 64) and obs["rgb"].dtype == np.uint8
     assert obs["proprio"].shape == (PROPRIO_DIM,)
     assert obs["goal"].shape == (384,) and abs(np.linalg.norm(obs["goal"]) - 1.0) < 1e-4
-    assert obs["task_id"].tolist() == [1, 0, 0, 0, 0]
+    assert obs["task_id"].tolist() == [1, 0, 0, 0, 0, 0]
     assert info["goal"].endswith("cube") or "cube" in info["goal"]
     assert camera_env.task.colours[camera_env.task.target] in info["goal"]
 

@@ -1,4 +1,4 @@
-"""All five tasks on both robots: solvable by the expert, not by chance, documented, split-aware."""
+"""All six tasks on both robots: solvable by the expert, not by chance, documented, split-aware."""
 
 from __future__ import annotations
 
@@ -10,14 +10,21 @@ from kgm3po.eval.rollouts import run_episodes
 from kgm3po.tasks import TASKS, task_class
 from kgm3po.tasks.palette import NOVEL_COLOURS, TRAIN_COLOURS
 
-EXPERT_BAR = {"pick-cube": 0.9, "pick-place": 0.9, "open-cabinet": 0.9, "po-pick": 0.9, "po-pick-place": 0.8}
+EXPERT_BAR = {
+    "pick-cube": 0.9,
+    "pick-place": 0.9,
+    "open-cabinet": 0.9,
+    "po-pick": 0.9,
+    "po-pick-place": 0.8,
+    "shell-pick": 0.9,
+}
 PAIRS = [(t, r) for t in TASKS for r in ("franka", "ur5e")]
 
 
-def test_five_tasks_registered():
+def test_six_tasks_registered():
     assert list(TASKS) == list(EXPERT_BAR)
-    assert {task_class(t).horizon for t in TASKS} == {24, 48}
-    assert task_class("po-pick-place").horizon == 48
+    assert {task_class(t).horizon for t in TASKS} == {24, 40, 48}
+    assert task_class("po-pick-place").horizon == 48 and task_class("shell-pick").horizon == 40
 
 
 @pytest.mark.parametrize("task,robot", PAIRS)
@@ -41,7 +48,7 @@ def test_docstring_and_goal_strings(task):
     assert len(cls.goal_strings()) >= 3
 
 
-@pytest.mark.parametrize("task", ["pick-cube", "pick-place", "po-pick", "po-pick-place"])
+@pytest.mark.parametrize("task", ["pick-cube", "pick-place", "po-pick", "po-pick-place", "shell-pick"])
 def test_goal_names_the_target_colour(task):
     env = make_env(task, "franka", obs_mode="state")
     for seed in range(5):
@@ -49,7 +56,7 @@ def test_goal_names_the_target_colour(task):
         assert env.task.colours[env.task.target] in info["goal"]
 
 
-@pytest.mark.parametrize("task", ["pick-cube", "pick-place", "po-pick", "po-pick-place"])
+@pytest.mark.parametrize("task", ["pick-cube", "pick-place", "po-pick", "po-pick-place", "shell-pick"])
 def test_novel_split_uses_held_out_colours_sizes_and_layouts(task):
     train = make_env(task, "ur5e", obs_mode="state", split="train")
     novel = make_env(task, "ur5e", obs_mode="state", split="novel")
@@ -66,7 +73,7 @@ def test_novel_split_uses_held_out_colours_sizes_and_layouts(task):
         if task == "po-pick":  # behind the wall: held out by lateral position
             assert abs(xy_train[1]) <= 0.14 <= abs(xy_novel[1])
             continue
-        if task != "po-pick-place":  # (its layout region is a little wider than the train box)
+        if task not in ("po-pick-place", "shell-pick"):  # (their layout regions are wider than the train box)
             assert np.all(xy_train >= lo) and np.all(xy_train <= hi)
         outside += int(np.any(xy_novel < lo) or np.any(xy_novel > hi))
     if task != "po-pick":
@@ -87,7 +94,7 @@ def test_unknown_split():
         make_env("pick-cube", "franka", split="test")
 
 
-@pytest.mark.parametrize("task", ["po-pick", "po-pick-place"])
+@pytest.mark.parametrize("task", ["po-pick", "po-pick-place", "shell-pick"])
 @pytest.mark.parametrize("robot", ["franka", "ur5e"])
 def test_target_hidden_in_initial_wrist_view(task, robot):
     env = make_env(task, robot, obs_mode="state")

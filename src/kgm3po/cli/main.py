@@ -272,6 +272,13 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--export", type=Path, default=None, help="also copy the runs' compact files (config, metrics, "
                      "eval, summary) here, keeping their layout under the first RUNS folder")  # fmt: skip
 
+    vis = sub.add_parser("visibility", help="how much a PO task hides: success and target-in-view per policy")
+    _task_robot(vis, default_task="shell-pick")
+    vis.add_argument("--episodes", type=_positive("--episodes"), default=50)
+    vis.add_argument("--seed", type=_seed, default=0)
+    vis.add_argument("--run", type=Path, default=None, help="also a trained run's policy (its newest checkpoint)")
+    vis.add_argument("--json", action="store_true", help="print one JSON object")
+
     vw = sub.add_parser("view", help="record episodes and their scene graph for Rerun's viewer (.rrd, or --serve)")
     vw.add_argument("--task", type=_choice("task", list(TASKS)), default=None, help="default: pick-cube, or the run's")
     vw.add_argument("--robot", type=_choice("robot", list(ROBOTS)), default=None, help="default: franka, or the run's")
@@ -508,6 +515,36 @@ def _cmd_eval(args: argparse.Namespace) -> None:
             )
 
 
+def _cmd_visibility(args: argparse.Namespace) -> None:
+    from kgm3po.eval.visibility import visibility
+
+    trained = None
+    if args.run is not None:
+        from kgm3po.envs.registry import make_env
+        from kgm3po.train.evaluate import AgentPolicy
+        from kgm3po.train.trainer import load_run
+
+        cfg, agent = load_run(args.run)
+        if args.task not in cfg.tasks or args.robot != cfg.robot:
+            raise UsageError(f"the run {args.run} was trained on {', '.join(cfg.tasks)} / {cfg.robot}")
+        trained = lambda: (  # noqa: E731
+            make_env(args.task, cfg.robot, obs_mode=cfg.obs, **cfg.env_settings),
+            AgentPolicy(agent),
+            str(args.run),
+        )
+    out = visibility(args.task, args.robot, args.episodes, args.seed, trained, **_env_kwargs(args))
+    if args.json:
+        print(json.dumps(out))
+        return
+    print(f"{out['env_id']}, {args.episodes} episodes: memoryless ceiling {out['memoryless_ceiling']:.2f}")
+    for name, r in out["policies"].items():
+        median = "never" if r["first_in_view_median"] is None else f"step {r['first_in_view_median']:.0f}"
+        print(
+            f"  {name:10s} success {r['success_rate']:.2f}; target first in view {median} (median), "
+            f"never in {r['never_in_view']:.0%} of episodes, in view {r['steps_in_view']:.0%} of steps"
+        )
+
+
 def _cmd_view(args: argparse.Namespace) -> None:
     from kgm3po.view.session import record, serve, stop
 
@@ -605,6 +642,7 @@ COMMANDS = {
     "reproduce": _cmd_reproduce,
     "report": _cmd_report,
     "view": _cmd_view,
+    "visibility": _cmd_visibility,
 }
 
 

@@ -59,6 +59,8 @@ class Transition:
     action: np.ndarray | None
     reward: float
     info: dict[str, Any]
+    done: bool = False
+    """The episode ended with this step (no action follows this observation)."""
 
 
 StepHook = Callable[[ManipulationEnv, Transition], None]
@@ -100,7 +102,7 @@ def play(
             total += float(r)
             steps += 1
             if on_step:
-                on_step(env, Transition(k, steps, obs, action, float(r), info))
+                on_step(env, Transition(k, steps, obs, action, float(r), info, bool(term or trunc)))
             if term or trunc:
                 break
         stats.returns.append(total)

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-# shell_pick.py is not imported yet: its scripted expert is below the 90 % bar every registered task meets
-# (a cover slips from the UR5e's grasp on the way to the free spot)
-from kgm3po.tasks import open_cabinet, pick_cube, pick_place, po_pick, po_pick_place  # noqa: F401 - register
+from kgm3po.tasks import open_cabinet, pick_cube, pick_place, po_pick, po_pick_place, shell_pick  # noqa: F401
 from kgm3po.tasks.base import SPLITS, Expert, Task, TaskConfig
 from kgm3po.tasks.base import TASKS as _REGISTERED
 

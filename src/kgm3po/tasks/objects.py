@@ -120,6 +120,10 @@ class CoverSpec:
     """Half thickness of a panel (m)."""
     knob_half: float = 0.012
     """Half width of the square knob on top, the part the gripper takes."""
+    piece_mass: float = 0.01
+    """Mass of each piece (panels, cap, knob; kg)."""
+    knob_friction: float = 1.0
+    """Sliding friction of the knob (MuJoCo's default 1; a rubber knob grips better)."""
 
 
 def add_cover(builder: SceneBuilder, name: str, spec: CoverSpec, rgba=(0.9, 0.45, 0.1, 1.0)) -> None:
@@ -138,12 +142,28 @@ def add_cover(builder: SceneBuilder, name: str, spec: CoverSpec, rgba=(0.9, 0.45
         quat = quat_mul(yaw_quat(theta), axis_angle_to_quat(np.array([0.0, -tilt, 0.0])))
         pos = (mid * np.cos(theta), mid * np.sin(theta), h / 2)
         builder.add_geom(
-            body, None, "box", (spec.thickness, half_width, slant / 2), rgba, pos=pos, quat=tuple(quat), mass=0.01
+            body,
+            None,
+            "box",
+            (spec.thickness, half_width, slant / 2),
+            rgba,
+            pos=pos,
+            quat=tuple(quat),
+            mass=spec.piece_mass,
         )
-    builder.add_geom(body, f"{name}_cap", "cylinder", (r1 + spec.thickness, 0.003), rgba, pos=(0, 0, h), mass=0.01)
+    builder.add_geom(
+        body, f"{name}_cap", "cylinder", (r1 + spec.thickness, 0.003), rgba, pos=(0, 0, h), mass=spec.piece_mass
+    )
     k = spec.knob_half
     builder.add_geom(
-        body, f"{name}_knob", "box", (k, k, 0.015), (0.2, 0.2, 0.22, 1.0), pos=(0, 0, h + 0.015), mass=0.01
+        body,
+        f"{name}_knob",
+        "box",
+        (k, k, 0.015),
+        (0.2, 0.2, 0.22, 1.0),
+        pos=(0, 0, h + 0.015),
+        mass=spec.piece_mass,
+        friction=spec.knob_friction,
     )
 
 

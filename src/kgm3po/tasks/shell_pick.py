@@ -68,7 +68,10 @@ class ShellPick(CubeTask):
 
     def build_extras(self, builder: SceneBuilder) -> None:
         h = self.config.half
-        self.cover_spec = CoverSpec(bottom_radius=h * np.sqrt(2) + 0.025, height=2 * h + 0.04)
+        # light covers with rubber knobs, so that a cover carried across the table stays in the grip
+        self.cover_spec = CoverSpec(
+            bottom_radius=h * np.sqrt(2) + 0.025, height=2 * h + 0.04, piece_mass=0.006, knob_friction=2.0
+        )
         for i in range(COVERS):
             add_cover(builder, f"cover_{i}", self.cover_spec)
 
@@ -89,7 +92,7 @@ class ShellPick(CubeTask):
         low, high, forbid = self.config.region()
         # wider than the cube tasks' region sideways and away from the robot, not towards it: close to the base
         # the arm reaches a knob at a steep angle and tips the cover
-        pad_low, pad_high = np.array([-0.01, 0.06]), np.array([0.06, 0.06])
+        pad_low, pad_high = np.array([-0.04, 0.06]), np.array([0.08, 0.06])
         radii = [cover_r] * COVERS + [cover_r + 0.03]  # the covered cubes (target first), the free spot
         return [LayoutRegion.of("covered cubes, free spot", radii, low - pad_low, high + pad_high, forbid)]
 
@@ -115,7 +118,9 @@ class ShellPick(CubeTask):
 
     # ---------------------------------------------------------------- state
     def knob_point(self, sim: MujocoBackend, cover: int) -> np.ndarray:
-        return sim.data.xpos[self.cover_bodies[cover]] + np.array([0.0, 0.0, self.cover_spec.height + 0.012])
+        """Where the TCP takes a cover: 2 mm below the knob's top (lower, the fingers met the cap's rim and the
+        cover slipped out when carried)."""
+        return sim.data.xpos[self.cover_bodies[cover]] + np.array([0.0, 0.0, self.cover_spec.height + 0.028])
 
     def evaluate(self, sim: MujocoBackend) -> dict[str, float]:
         q = self.cube_quantities(sim)
@@ -154,12 +159,12 @@ class ShellPick(CubeTask):
             cover = choose_cover()
             spec = self.cover_spec
             knob_yaw = body_yaw(self.cover_bodies[cover])
-            set_down = lambda s: np.array([*self.free_spot, spec.height + 0.02])  # noqa: E731
+            set_down = lambda s: np.array([*self.free_spot, spec.height + 0.035])  # noqa: E731 - dropped from 2 cm
             steps = [
                 *grasp(lambda s: self.knob_point(s, cover), knob_yaw, hover=0.05),
                 Offset(lambda s: np.array([0.0, 0.0, 0.10]), knob_yaw, CLOSED),
                 # carried high enough that the cover's rim clears the other covers' knobs
-                MoveTo(set_down, knob_yaw, CLOSED, tol=0.02, travel_z=2 * spec.height + 0.06),
+                MoveTo(set_down, knob_yaw, CLOSED, tol=0.02, travel_z=2 * spec.height + 0.06, max_steps=14),
                 Hold(set_down, knob_yaw, OPEN, steps=2),
                 Offset(lambda s: np.array([0.0, 0.0, 0.04]), knob_yaw, OPEN),
             ]
