@@ -1,5 +1,6 @@
-"""Behaviour kept: a tiny KG-M3PO run gives the metrics.csv that the code before the config / trainer
-refactor gave for the same seed (``tests/data/kg-m3po-tiny-metrics.csv``)."""
+"""Behaviour kept: a tiny KG-M3PO run gives the recorded metrics.csv for the same seed
+(``tests/data/kg-m3po-tiny-metrics.csv``, recorded with six task slots: the sixth task changes the task
+embedding's initialisation, while a run with five slots still gives the five-task record to 1e-6)."""
 
 from __future__ import annotations
 
