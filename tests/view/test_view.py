@@ -111,7 +111,7 @@ def _chromium() -> str:
 
 def test_the_web_viewer_shows_the_recording_in_headless_chromium(po_pick: Path, tmp_path: Path):
     """Not blank, and showing this recording: most colours of a logged scan view appear in the screenshot
-    (a splash or welcome screen shares almost none of them)."""
+    (the loading splash, or a viewer showing another recording, shares almost none of them)."""
     from PIL import Image
     from playwright.sync_api import sync_playwright
 

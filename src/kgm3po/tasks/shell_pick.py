@@ -90,8 +90,8 @@ class ShellPick(CubeTask):
     def layout_regions(self) -> list[LayoutRegion]:
         cover_r = self.cover_spec.bottom_radius + 0.01
         low, high, forbid = self.config.region()
-        # wider than the cube tasks' region sideways and away from the robot, not towards it: close to the base
-        # the arm reaches a knob at a steep angle and tips the cover
+        # wider than the cube tasks' region sideways and away from the robot, not towards it: covers close to
+        # the base were tipped over more often when the UR5e took them
         pad_low, pad_high = np.array([-0.04, 0.06]), np.array([0.08, 0.06])
         radii = [cover_r] * COVERS + [cover_r + 0.03]  # the covered cubes (target first), the free spot
         return [LayoutRegion.of("covered cubes, free spot", radii, low - pad_low, high + pad_high, forbid)]
