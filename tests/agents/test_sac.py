@@ -16,6 +16,7 @@ from kgm3po.agents.rollout import flatten
 from kgm3po.agents.sac import SACConfig, pack_bits, random_shift, squashed_gaussian, unpack_bits
 from kgm3po.envs.vector import make_vector_env
 from kgm3po.models import obs_to_torch
+from kgm3po.tasks import TASK_ORDER
 from tests.agents.helpers import collect, gradient_reach
 
 FAST = {"rollout": 4, "batch_size": 8, "learning_starts": 8, "capacity": 64}
@@ -198,7 +199,8 @@ def test_state_dict_round_trip_and_resume_refill(venv):
 
 
 def test_task_one_hot_changes_the_q_inputs(venv):
-    agent = make_agent("sac", venv.single_observation_space, 7, 5, FAST)
+    n = len(TASK_ORDER)
+    agent = make_agent("sac", venv.single_observation_space, 7, n, FAST)
     obs = obs_to_torch(venv.reset(seed=0)[0])
     other = {**obs, "task_id": torch.roll(obs["task_id"], 1, dims=-1)}
     assert not torch.equal(other["task_id"], obs["task_id"])
@@ -206,7 +208,7 @@ def test_task_one_hot_changes_the_q_inputs(venv):
         x, y = agent.critic.features(obs), agent.critic.features(other)
         a = torch.zeros(2, 7)
         q, q_other = agent.critic.q(x, a), agent.critic.q(y, a)
-    assert torch.equal(x[:, -5:], obs["task_id"]) and torch.equal(y[:, :-5], x[:, :-5])
+    assert torch.equal(x[:, -n:], obs["task_id"]) and torch.equal(y[:, :-n], x[:, :-n])
     assert not torch.allclose(q[0], q_other[0]) and not torch.allclose(q[1], q_other[1])
 
 

@@ -171,6 +171,6 @@ def test_task_slots_are_recorded_and_bounded():
     assert TrainConfig().task_slots == len(TASK_ORDER)  # fixed when the run is made, written to config.json
     assert TrainConfig(task="pick-place", task_slots=2).task_slots == 2
     assert TrainConfig(task="all", task_slots=3).tasks == list(TASK_ORDER[:3])
-    with pytest.raises(ValueError, match="task_slots must be in 2..") as err:
+    with pytest.raises(ValueError, match=r"task_slots must be in 2\.\.") as err:
         TrainConfig(task="pick-place", task_slots=1)
     assert len(str(err.value).splitlines()) == 1
