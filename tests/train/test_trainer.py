@@ -142,11 +142,12 @@ def test_multi_task_training_evaluates_every_task(tmp_path: Path):
         "--out",
         str(run),
         "--num-envs",
-        "5",
+        "6",
         *FAST,
     )
     rows = list(csv.DictReader((run / "metrics.csv").open()))
-    assert [r["task"] for r in rows] == ["pick-cube", "pick-place", "open-cabinet", "po-pick", "po-pick-place"]
+    tasks = ["pick-cube", "pick-place", "open-cabinet", "po-pick", "po-pick-place", "shell-pick"]
+    assert [r["task"] for r in rows] == tasks
     summary = json.loads((run / "eval.json").read_text())
     assert set(summary["tasks"]) == {r["task"] for r in rows}
 
