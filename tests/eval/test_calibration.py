@@ -15,7 +15,7 @@ from kgm3po.eval import load_calibration, normalized_score
 
 def test_shipped_calibration_covers_every_env():
     table = load_calibration()
-    assert set(table) == set(env_ids()) and len(table) == 10
+    assert set(table) == set(env_ids()) and len(table) == 12
     for eid, row in table.items():
         assert row["R_exp"] > row["R_rand"], eid
         assert row["success_exp"] >= 0.8 and row["success_rand"] <= 0.05, eid

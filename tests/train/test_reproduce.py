@@ -40,7 +40,7 @@ def test_dry_run_reports_state_and_core_hours(tmp_path: Path):
     (specs[0].directory(tmp_path) / "config.json").write_text("{}")
     lines = dry_run(specs, tmp_path)
     assert lines[0].startswith("partial") and lines[1].startswith("missing") and "core-h" in lines[0]
-    assert lines[-1].startswith("4 runs: 0 done, 4 to run, about")
+    assert lines[-1].startswith("6 runs: 0 done, 6 to run, about")  # 3 PO tasks × {M3PO, KG-M3PO}
     assert run_state(tmp_path / "nowhere") == "missing"
 
 
