@@ -82,6 +82,11 @@ def test_smoke_grid_runs_on_ray_skips_done_runs_resumes_and_reports(tmp_path: Pa
     assert '"final_score"' in summary and '"core_hours"' in summary and '"commit"' in summary
     rc, text, _ = _reproduce(out)
     assert rc == 0 and text.count("skip ") == 2, text[-2000:]
+    # a run still in progress (config and metrics, no final evaluation) is neither reported nor exported
+    partial = out / "single-task" / "m3po-camera-pick-place-franka-s0"
+    partial.mkdir()
+    (partial / "config.json").write_text((first / "config.json").read_text().replace('"pick-cube"', '"pick-place"'))
+    (partial / "metrics.csv").write_text((first / "metrics.csv").read_text().replace("pick-cube", "pick-place"))
     # the report from compact copies equals the one from the run directories
     compact, a, b = tmp_path / "compact", tmp_path / "report-a", tmp_path / "report-b"
     env = {**os.environ, "PYTHONHASHSEED": "0"}
@@ -92,6 +97,7 @@ def test_smoke_grid_runs_on_ray_skips_done_runs_resumes_and_reports(tmp_path: Pa
         proc = subprocess.run([sys.executable, "-m", "kgm3po.cli.main", *args], capture_output=True, text=True, env=env)
         assert proc.returncode == 0, proc.stderr[-2000:]
     kept = compact / "single-task" / first.name
+    assert not (compact / "single-task" / partial.name).exists()
     assert (kept / "summary.json").is_file() and not (kept / "checkpoints").exists()
     assert sorted(p.name for p in compact.rglob("*.pt")) == ["policy.pt", "policy.pt"]  # weights only, seed 0
     replay = subprocess.run([sys.executable, "-m", "kgm3po.cli.main", "eval", "--run", str(kept), "--episodes", "1",

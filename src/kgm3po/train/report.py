@@ -1,12 +1,12 @@
 """``kgm3po report``: the reference's tables and curves from run directories or committed compact results.
 
-A run is any directory holding ``config.json`` and ``metrics.csv`` (``summary.json``, ``eval.json`` and
-``eval-novel.json`` where present). Runs are grouped by (agent, obs, task, robot, graph noise); a cell's
-figure is the mean over its seeds with a 95 % bootstrap interval, and aggregates over tasks are rliable's
-IQM, mean and optimality gap with stratified-bootstrap intervals, plus the probability that camera+kg
-improves on camera. Every cell says its n; a cell with no run says ``not run``. The output (Markdown,
-LaTeX, CSV, PNG, ``index.html``) depends only on the runs, so regenerating it from the same files gives
-the same bytes. Protocol: docs/architecture.md §9.
+A run is any directory holding ``config.json``, ``metrics.csv`` and its final evaluation (``eval.json`` or
+``summary.json``; ``eval-novel.json`` where present); a run still in progress is left out. Runs are grouped
+by (agent, obs, task, robot, graph noise); a cell's figure is the mean over its seeds with a 95 % bootstrap
+interval, and aggregates over tasks are rliable's IQM, mean and optimality gap with stratified-bootstrap
+intervals, plus the probability that camera+kg improves on camera. Every cell says its n; a cell with no run
+says ``not run``. The output (Markdown, LaTeX, CSV, PNG, ``index.html``) depends only on the runs, so
+regenerating it from the same files gives the same bytes. Protocol: docs/architecture.md §9.
 """
 
 from __future__ import annotations
@@ -58,6 +58,11 @@ class Run:
         return self.agent, self.obs, self.task, self.robot, self.noise
 
 
+def finished(run: Path) -> bool:
+    """The run wrote its final evaluation (a run in progress has neither file)."""
+    return (run / "summary.json").is_file() or (run / "eval.json").is_file()
+
+
 def load_runs(paths: list[Path]) -> list[Run]:
     """Every run directory at or below ``paths`` (sorted, so the report does not depend on the walk)."""
     dirs = sorted({p.parent for root in paths for p in Path(root).rglob("config.json")} | {
@@ -65,7 +70,7 @@ def load_runs(paths: list[Path]) -> list[Run]:
     })  # fmt: skip
     runs = []
     for d in dirs:
-        if not (d / "metrics.csv").is_file():
+        if not (d / "metrics.csv").is_file() or not finished(d):
             continue
         cfg = load_config(d)
         rows = read_metrics(d)
@@ -388,20 +393,23 @@ def _html_table(table: Table) -> str:
 
 
 def export_compact(runs_root: Path, dest: Path, policy_seed: int | None = 0) -> list[Path]:
-    """Copy the compact files of every run under ``runs_root`` to ``dest`` (same relative layout), and the
-    trained weights (``policy.pt``, no optimiser) of the finished runs of seed ``policy_seed``."""
+    """Copy the compact files of every finished run under ``runs_root`` to ``dest``
+    (same relative layout), and the trained weights (``policy.pt``, no optimiser) of those of seed
+    ``policy_seed``. A run still in progress is left out: its cell stays ``not run`` until it finishes."""
     from kgm3po.train.trainer import POLICY_NAME, export_policy
 
     written = []
     for cfg in sorted(Path(runs_root).rglob("config.json")):
         run = cfg.parent
+        if not finished(run):
+            continue
         target = Path(dest) / run.relative_to(runs_root)
         target.mkdir(parents=True, exist_ok=True)
         for name in COMPACT_FILES:
             if (run / name).is_file():
                 (target / name).write_bytes((run / name).read_bytes())
         seed = load_config(run).get("seed")
-        if policy_seed is not None and seed == policy_seed and (run / "summary.json").is_file():
+        if policy_seed is not None and seed == policy_seed:
             if (run / "checkpoints").is_dir():
                 export_policy(run, target / POLICY_NAME)
             elif (run / POLICY_NAME).is_file():
