@@ -175,3 +175,29 @@ def test_task_slots_are_recorded_and_bounded():
     with pytest.raises(ValueError, match=r"task_slots must be in 2\.\.") as err:
         TrainConfig(task="pick-place", task_slots=1)
     assert len(str(err.value).splitlines()) == 1
+
+
+def test_a_run_made_before_task_slots_resumes_and_replays_with_five(tmp_path: Path):
+    run = tmp_path / "old"
+    args = ["train", "--agent", "m3po", "--eval-every", "16", "--checkpoint-every", "16", "--no-video",
+            "--final-eval-episodes", "1", "--out", str(run), *TINY]  # fmt: skip
+    kgm3po(*args, "--steps", "16")
+    cfg = json.loads((run / "config.json").read_text())
+    del cfg["task_slots"]  # as written before the field existed, by networks with five task slots
+    from kgm3po.train.checkpoint import load_checkpoint, save_checkpoint
+
+    for ckpt in (run / "checkpoints").glob("ckpt_*.pt"):
+        state = load_checkpoint(ckpt)
+        weights = state["agent"]["model"]
+        six = weights["task_emb.weight"].shape
+        weights["task_emb.weight"] = weights["task_emb.weight"][:5]
+        for moments in state["agent"]["optim"]["state"].values():  # Adam's moments of that weight too
+            for k, v in moments.items():
+                if getattr(v, "shape", None) == six:
+                    moments[k] = v[:5]
+        save_checkpoint(ckpt, state)
+    (run / "config.json").write_text(json.dumps(cfg))
+    kgm3po(*args, "--steps", "32", "--resume")
+    assert json.loads((run / "config.json").read_text())["task_slots"] == 5
+    ev = json.loads(kgm3po("eval", "--run", str(run), "--episodes", "1", "--json").stdout)
+    assert 0 <= ev["normalized_score"] <= 1000

@@ -231,10 +231,12 @@ def train(cfg: TrainConfig, out: Path | None = None, resume: bool = False, progr
             raise ValueError(f"--resume needs the run directory of an earlier run, got {out}")
         # a setting added after the run was made (absent from its config.json) must still have its default
         saved = load_config(out)
-        if "task_slots" not in saved:
+        legacy = "task_slots" not in saved
+        if legacy:  # made before the field existed: its networks read five task slots
             cfg = replace(cfg, task_slots=LEGACY_TASK_SLOTS)
         given, default = asdict(cfg), asdict(TrainConfig())
-        check_resume(out, given, [k for k in MUST_MATCH if k in saved or given[k] != default[k]])
+        keys = [k for k in MUST_MATCH if k in saved or (given[k] != default[k] and not (legacy and k == "task_slots"))]
+        check_resume(out, given, keys)
         run_dir = out
         save_config(run_dir, asdict(cfg))  # the must-match keys agree; the budget may have been extended
     else:
