@@ -16,7 +16,7 @@ from rerun.chunk import RrdReader
 
 from kgm3po.envs.registry import make_env
 from kgm3po.eval.rollouts import Transition, play, policy_fn
-from kgm3po.view.session import record, serve, stop
+from kgm3po.view.viewer import record, serve, stop
 
 SEED = 3
 

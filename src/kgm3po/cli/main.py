@@ -546,7 +546,7 @@ def _cmd_visibility(args: argparse.Namespace) -> None:
 
 
 def _cmd_view(args: argparse.Namespace) -> None:
-    from kgm3po.view.session import record, serve, stop
+    from kgm3po.view.viewer import record, serve, stop
 
     if args.port is not None and not args.serve:
         raise UsageError("--port goes with --serve")
