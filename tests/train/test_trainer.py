@@ -58,6 +58,9 @@ def test_train_then_eval(tmp_path: Path, agent: str):
     assert [r["step"] for r in rows] == ["16", "32"] and set(rows[0]) >= {"step", "return", "success", "seed"}
     summary = json.loads((run / "eval.json").read_text())
     assert summary["step"] == 32 and summary["tasks"]["pick-cube"]["episodes"] == 2
+    shares = summary["time_shares"]  # env stepping, acting, planning, updates
+    assert set(shares) == {"env", "act", "plan", "update"} and abs(sum(shares.values()) - 1) < 0.01
+    assert shares["plan"] > 0 and json.loads((run / "summary.json").read_text())["time_shares"] == shares
     again = kgm3po("train", "--agent", agent, "--steps", "32", "--out", str(run), *TINY, check=False)
     assert again.returncode == 2 and "--resume" in again.stderr  # an existing run is never overwritten
     ev = json.loads(kgm3po("eval", "--run", str(run), "--episodes", "1", "--json").stdout)

@@ -23,6 +23,7 @@ Minibatches are whole env sequences, so the multi-step losses see consecutive st
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict, dataclass, field
 from typing import Any, ClassVar
 
@@ -128,6 +129,8 @@ class M3PO:
 
     def __init__(self, obs_space: gym.spaces.Dict, action_dim: int, num_tasks: int, cfg: M3POConfig) -> None:
         self.cfg = cfg
+        self.plan_s = 0.0
+        """Seconds spent planning while acting (the trainer reports it as a share of the run's time)."""
         use_graph = "graph" in obs_space.spaces
         self.bins = TwoHot()
         self.model = WorldModel(
@@ -172,7 +175,9 @@ class M3PO:
                 rng = rng or np.random.default_rng()
                 use = torch.as_tensor(rng.random(len(z)) < self.p_plan)
                 if use.any():
+                    t0 = time.perf_counter()
                     raw[use] = plan(self.model, z[use], e[use], self.cfg.plan, self.cfg.gamma)
+                    self.plan_s += time.perf_counter() - t0
         # the ratio uses the unclamped sample (as PPO does): the Gaussian density at a clamped action is not the
         # probability of executing it, so its gradient is not the policy gradient of the executed policy
         logp = gaussian_log_prob(raw, mean, log_std)

@@ -80,7 +80,8 @@ def run_summary(run: Path, threshold: float = 600.0) -> dict[str, dict[str, floa
 
 def run_record(run: Path, threshold: float = 600.0) -> dict[str, Any]:
     """``summary.json`` of a finished run: ``run_summary`` per task plus its mean over tasks, the final
-    success, wall-clock, core-hours, env-steps/s, the code's commit and the machine."""
+    success, wall-clock, core-hours, env-steps/s and the shares of env stepping, acting, planning and updates,
+    the code's commit and the machine."""
     cfg = load_config(run)
     per_task = run_summary(run, threshold)
     final = read_json(Path(run) / "eval.json") if (Path(run) / "eval.json").is_file() else {}
@@ -102,6 +103,7 @@ def run_record(run: Path, threshold: float = 600.0) -> dict[str, Any]:
         "wall_s": wall,
         "core_hours": round(wall * cores / 3600, 3),
         "steps_per_s": final.get("steps_per_s"),
+        "time_shares": final.get("time_shares"),
         "tasks": per_task,
         "commit": _commit(),
         "machine": f"{platform.machine()}, {cores} cores, {platform.processor() or platform.system()}",

@@ -310,7 +310,7 @@ def _train_until_budget(cfg, agent, collector, log, ckpts, rng, prog: _Progress,
     recent_return: deque[float] = deque(maxlen=50)
     recent_terms: deque[dict[str, float]] = deque(maxlen=50)
     bar = tqdm(total=cfg.steps, initial=prog.step, disable=not progress, unit="step", dynamic_ncols=True)
-    timing = {"collect_s": 0.0, "act_s": 0.0, "update_s": 0.0, "steps": 0}
+    timing = {"collect_s": 0.0, "act_s": 0.0, "plan_s": 0.0, "update_s": 0.0, "steps": 0}
     t_start, step_start = time.perf_counter(), prog.step
     while prog.step < cfg.steps:
         # collect
@@ -332,6 +332,7 @@ def _train_until_budget(cfg, agent, collector, log, ckpts, rng, prog: _Progress,
         timing["collect_s"] += t1 - t0
         timing["update_s"] += t2 - t1
         timing["act_s"] = collector.act_s
+        timing["plan_s"] = getattr(agent, "plan_s", 0.0)
         timing["steps"] = prog.step - step_start
         sps = (prog.step - step_start) / (time.perf_counter() - t_start)
         metrics.update(
@@ -348,7 +349,13 @@ def _train_until_budget(cfg, agent, collector, log, ckpts, rng, prog: _Progress,
                 metrics[f"reward/{name}"] = float(np.mean([t.get(name, 0.0) for t in recent_terms]))
         log.scalars(prog.step, metrics)
         bar.update(ro.T * ro.N)
-        bar.set_postfix(sps=f"{sps:.0f}", success=f"{metrics['recent_success']:.2f}", refresh=False)
+        shares = time_shares(timing)
+        bar.set_postfix(
+            sps=f"{sps:.0f}",
+            success=f"{metrics['recent_success']:.2f}",
+            time="/".join(f"{shares[k]:.0%}" for k in SHARE_KEYS),
+            refresh=False,
+        )
         # evaluate, checkpoint
         if prog.step >= prog.next_eval and prog.step < cfg.steps:
             _evaluate(agent, cfg, log, prog.step, cfg.eval_episodes)
@@ -358,6 +365,19 @@ def _train_until_budget(cfg, agent, collector, log, ckpts, rng, prog: _Progress,
             ckpts.save(prog.step, _state(agent, rng, prog))
     bar.close()
     return timing
+
+
+SHARE_KEYS = ("env", "act", "plan", "update")
+"""Where a run's time goes, in the progress bar's ``time=`` order: stepping the envs, the policy's forward
+pass, the planner, the learning updates."""
+
+
+def time_shares(timing: dict) -> dict[str, float]:
+    """Fractions of collection plus updates: env stepping, acting, planning, updates (they sum to 1)."""
+    busy = max(timing["collect_s"] + timing["update_s"], 1e-9)
+    act = max(timing["act_s"] - timing["plan_s"], 0.0)
+    env = max(timing["collect_s"] - timing["act_s"], 0.0)
+    return {"env": env / busy, "act": act / busy, "plan": timing["plan_s"] / busy, "update": timing["update_s"] / busy}
 
 
 def _summary(prog: _Progress, final: dict, timing: dict, reset_failures: int) -> dict:
@@ -373,7 +393,9 @@ def _summary(prog: _Progress, final: dict, timing: dict, reset_failures: int) ->
         "wall_s": round(busy, 2),
         "collect_s": round(timing["collect_s"], 2),
         "act_and_plan_s": round(timing["act_s"], 2),
+        "plan_s": round(timing["plan_s"], 2),
         "update_s": round(timing["update_s"], 2),
+        "time_shares": {k: round(v, 3) for k, v in time_shares(timing).items()},
         "steps_per_s": round(timing["steps"] / max(busy, 1e-9), 1),
         "reset_failures": reset_failures,
     }
