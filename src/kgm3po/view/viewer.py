@@ -14,7 +14,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -181,11 +180,9 @@ def serve(path: Path, port: int = 9090) -> tuple[subprocess.Popen, str]:
         if proc.poll() is not None:
             err = (proc.stderr.read() if proc.stderr else "").strip().splitlines()
             raise RuntimeError(f"the Rerun server exited ({proc.returncode}): {err[-1] if err else 'no output'}")
-        try:
-            with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2):
-                return proc, viewer_url(port, grpc_port)
-        except OSError:
-            time.sleep(0.3)
+        if not port_free(port):  # the viewer's HTTP server is listening
+            return proc, viewer_url(port, grpc_port)
+        time.sleep(0.3)
     stop(proc)
     raise RuntimeError(f"the Rerun web viewer did not answer on port {port} within {SERVE_TIMEOUT_S:.0f} s")
 
