@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 from kgm3po.envs.registry import env_id, make_env
 from kgm3po.eval.rollouts import policy_fn
-from kgm3po.knowledge.config import kg_config
+from kgm3po.knowledge.config import KGConfig, kg_config
 from kgm3po.knowledge.graph import SceneGraph
 from kgm3po.knowledge.online import OnlineGraph
 from kgm3po.knowledge.quality import QualityTally
@@ -26,8 +26,10 @@ from kgm3po.sim.scene import SCAN_CAMERAS
 
 
 def reference_graph(env: Any) -> OnlineGraph:
-    """A ground-truth graph on ``env``'s scene, refreshed every step, fed the env's wrist frames."""
-    cfg = replace(env.kg.cfg, source="ground_truth", noise="clean", refresh_every=1)
+    """A ground-truth graph on ``env``'s scene (simulator geometry, refreshed every step), fed the env's wrist
+    frames; it takes the env's graph settings where the env has a graph."""
+    base = env.kg.cfg if env.kg is not None else KGConfig()
+    cfg = replace(base, source="ground_truth", noise="clean", refresh_every=1)
     return OnlineGraph(env.world, cfg)
 
 

@@ -17,17 +17,15 @@ Rerun stores and serves the data; nothing of the viewer is written here (docs/vi
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from kgm3po.eval.graph_quality import reference_graph
 from kgm3po.knowledge.boxes import Box
-from kgm3po.knowledge.config import KGConfig
 from kgm3po.knowledge.graph import SceneGraph
-from kgm3po.knowledge.online import OnlineGraph
 from kgm3po.knowledge.relations import RELATIONS
 from kgm3po.sim.scene import SCAN_CAMERAS, WRIST_CAMERA
 
@@ -103,18 +101,12 @@ def node_flags(graph: SceneGraph, slot: int, held: str | None) -> list[str]:
     return flags
 
 
-def truth_graph(env: Any) -> OnlineGraph:
-    """A ground-truth graph on ``env``'s scene (simulator geometry, refreshed every step): the true boxes."""
-    base = env.kg.cfg if env.kg is not None else KGConfig()
-    return OnlineGraph(env.world, replace(base, source="ground_truth", noise="clean", refresh_every=1))
-
-
 class EpisodeRecorder:
     """Logs one episode of ``env`` into ``rec``: ``reset`` after the env's reset, ``step`` after each step."""
 
     def __init__(self, rec: rr.RecordingStream, env: Any) -> None:
         self.rec, self.env = rec, env
-        self.truth = truth_graph(env)
+        self.truth = reference_graph(env)  # the true boxes
         self.instances = list(env.sim.scene.instances)
 
     # ------------------------------------------------------------------ episode
