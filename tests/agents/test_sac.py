@@ -12,8 +12,10 @@ from torch.distributions import Independent, Normal, TransformedDistribution
 from torch.distributions.transforms import TanhTransform
 
 from kgm3po.agents import make_agent
+from kgm3po.agents.common import random_shift, squashed_gaussian
+from kgm3po.agents.replay import pack_bits, unpack_bits
 from kgm3po.agents.rollout import flatten
-from kgm3po.agents.sac import SACConfig, pack_bits, random_shift, squashed_gaussian, unpack_bits
+from kgm3po.agents.sac import SACConfig
 from kgm3po.envs.vector import make_vector_env
 from kgm3po.models import obs_to_torch
 from kgm3po.tasks import TASK_ORDER

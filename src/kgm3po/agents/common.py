@@ -1,5 +1,5 @@
-"""Pieces the agents share: MLPs, SimNorm, symlog two-hot regression, Gaussian policy heads, schedules,
-running scales and observation normalisation."""
+"""Pieces the agents share: MLPs, SimNorm, symlog two-hot regression, Gaussian and tanh-squashed policy heads,
+DrQ's random-shift augmentation, schedules, running scales and observation normalisation."""
 
 from __future__ import annotations
 
@@ -146,3 +146,27 @@ class RunningNorm(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return ((x.float() - self.mean) / torch.sqrt(self.var + self.eps)).clamp(-self.clip, self.clip)
+
+
+def random_shift(rgb: torch.Tensor, pad: int = 4) -> torch.Tensor:
+    """Translate each image of ``rgb`` (B, C, H, W) by its own random integer offset in [−pad, pad]² with edge
+    replication — the same as replicate-padding by ``pad`` and cropping H×W at a random corner (DrQ). Any
+    dtype; one gather of clamped pixel indices, no per-sample loop."""
+    B, C, H, W = rgb.shape
+    dy = torch.randint(-pad, pad + 1, (B, 1, 1), device=rgb.device)
+    dx = torch.randint(-pad, pad + 1, (B, 1, 1), device=rgb.device)
+    rows = (torch.arange(H, device=rgb.device).view(1, H, 1) + dy).clamp(0, H - 1)
+    cols = (torch.arange(W, device=rgb.device).view(1, 1, W) + dx).clamp(0, W - 1)
+    idx = (rows * W + cols).view(B, 1, H * W).expand(B, C, H * W)
+    return rgb.reshape(B, C, H * W).gather(2, idx).view(B, C, H, W)
+
+
+def squashed_gaussian(
+    mean: torch.Tensor, log_std: torch.Tensor, deterministic: bool = False
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``a = tanh(u)``, ``u ~ N(mean, exp(log_std))`` (reparameterised; ``u = mean`` when deterministic), and
+    ``log π(a)`` = Gaussian log-density of ``u`` − Σ log(1 − tanh²u), the latter in the stable form
+    ``2 (log 2 − u − softplus(−2u))``."""
+    u = mean if deterministic else mean + log_std.exp() * torch.randn_like(mean)
+    correction = 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))
+    return torch.tanh(u), gaussian_log_prob(u, mean, log_std) - correction.sum(-1)

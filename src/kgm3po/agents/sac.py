@@ -60,7 +60,8 @@ from torch import nn
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from kgm3po.agents.base import AgentConfig
-from kgm3po.agents.common import gaussian_log_prob, mlp
+from kgm3po.agents.common import mlp, random_shift, squashed_gaussian
+from kgm3po.agents.replay import CompactObs
 from kgm3po.agents.rollout import Rollout, flatten
 from kgm3po.models import EncoderConfig, ObservationEncoder, encoder_config
 from kgm3po.settings import Bounds
@@ -132,46 +133,6 @@ class SACConfig(AgentConfig):
             raise ValueError(f"capacity {self.capacity} must be >= learning_starts {self.learning_starts}")
 
 
-def random_shift(rgb: torch.Tensor, pad: int = 4) -> torch.Tensor:
-    """Translate each image of ``rgb`` (B, C, H, W) by its own random integer offset in [−pad, pad]² with edge
-    replication — the same as replicate-padding by ``pad`` and cropping H×W at a random corner (DrQ). Any
-    dtype; one gather of clamped pixel indices, no per-sample loop."""
-    B, C, H, W = rgb.shape
-    dy = torch.randint(-pad, pad + 1, (B, 1, 1), device=rgb.device)
-    dx = torch.randint(-pad, pad + 1, (B, 1, 1), device=rgb.device)
-    rows = (torch.arange(H, device=rgb.device).view(1, H, 1) + dy).clamp(0, H - 1)
-    cols = (torch.arange(W, device=rgb.device).view(1, 1, W) + dx).clamp(0, W - 1)
-    idx = (rows * W + cols).view(B, 1, H * W).expand(B, C, H * W)
-    return rgb.reshape(B, C, H * W).gather(2, idx).view(B, C, H, W)
-
-
-def squashed_gaussian(
-    mean: torch.Tensor, log_std: torch.Tensor, deterministic: bool = False
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """``a = tanh(u)``, ``u ~ N(mean, exp(log_std))`` (reparameterised; ``u = mean`` when deterministic), and
-    ``log π(a)`` = Gaussian log-density of ``u`` − Σ log(1 − tanh²u), the latter in the stable form
-    ``2 (log 2 − u − softplus(−2u))``."""
-    u = mean if deterministic else mean + log_std.exp() * torch.randn_like(mean)
-    correction = 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))
-    return torch.tanh(u), gaussian_log_prob(u, mean, log_std) - correction.sum(-1)
-
-
-_BITS = 2 ** torch.arange(8, dtype=torch.uint8)
-
-
-def pack_bits(x: torch.Tensor) -> torch.Tensor:
-    """(B, …) bool → (B, ceil(n / 8)) uint8, n the per-row element count."""
-    flat = x.reshape(len(x), -1).to(torch.uint8)
-    flat = F.pad(flat, (0, -flat.shape[1] % 8))
-    return (flat.view(len(x), -1, 8) * _BITS).sum(-1, dtype=torch.uint8)
-
-
-def unpack_bits(packed: torch.Tensor, shape: tuple[int, ...]) -> torch.Tensor:
-    """Inverse of ``pack_bits``: (B, ceil(n / 8)) uint8 → (B, *shape) bool."""
-    bits = (packed.unsqueeze(-1) & _BITS) != 0
-    return bits.reshape(len(packed), -1)[:, : math.prod(shape)].reshape(len(packed), *shape)
-
-
 class Critic(nn.Module):
     """The shared encoder and twin Q heads on ``[s ‖ task ‖ a]``."""
 
@@ -231,7 +192,7 @@ class SAC:
         self.critic_optim = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)
         self.actor_optim = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
         self.alpha_optim = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
-        self.edge_shape = tuple(obs_space["graph"]["edges"].shape) if self.use_graph else ()
+        self.compact = CompactObs(obs_space, self.view)
         self.buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.capacity))
         self.env_steps = 0
         """Transitions received by ``update`` (checkpointed; ends the warm-up)."""
@@ -264,33 +225,12 @@ class SAC:
 
     # ---------------------------------------------------------------- replay
     def pack(self, obs: dict) -> dict:
-        """A batch of observations in its storage form: the entries the encoder reads, node features and goal
-        in float16, edges bit-packed, ``goal_node`` int16."""
-        out = {k: obs[k] for k in (self.view, "proprio", "task_id")}
-        out["goal"] = obs["goal"].to(torch.float16)
-        if self.use_graph:
-            g = obs["graph"]
-            out["graph"] = {
-                "nodes": g["nodes"].to(torch.float16),
-                "mask": g["mask"].bool(),
-                "edges": pack_bits(g["edges"].bool()),
-                "goal_node": g["goal_node"].to(torch.int16),
-            }
-        return out
+        """A batch of observations in its storage form (``kgm3po.agents.replay.CompactObs``)."""
+        return self.compact.pack(obs)
 
     def unpack(self, stored: Any) -> dict:
         """Inverse of ``pack`` on a sampled batch (a TensorDict or dict)."""
-        out = {k: stored[k] for k in (self.view, "proprio", "task_id")}
-        out["goal"] = stored["goal"].float()
-        if self.use_graph:
-            g = stored["graph"]
-            out["graph"] = {
-                "nodes": g["nodes"].float(),
-                "mask": g["mask"],
-                "edges": unpack_bits(g["edges"], self.edge_shape),
-                "goal_node": g["goal_node"].long(),
-            }
-        return out
+        return self.compact.unpack(stored)
 
     def store(self, ro: Rollout) -> None:
         """Add the rollout's T×N transitions to the replay buffer (copied: the rollout's storage is reused)."""

@@ -1,4 +1,5 @@
 """M3PO's implicit world model on the fused state (docs/architecture.md §7): one screen, size presets by name.
+TD-MPC2 (``tdmpc2.py``) builds on the same ``LatentModel``.
 
 s  = ObservationEncoder(obs)              image CNN (+ scene-graph GNN) + text + proprio
 e  = task embedding (nn.Embedding, max-norm 1), from the obs's task one-hot
@@ -46,8 +47,9 @@ def model_size(name: str) -> ModelSize:
     return MODEL_SIZES[name]
 
 
-class WorldModel(nn.Module):
-    """Encoder, latent dynamics, reward, value and policy heads, all conditioned on the task embedding."""
+class LatentModel(nn.Module):
+    """What M3PO's and TD-MPC2's models share: the observation encoder, the task embedding, the SimNorm latent
+    encoder ``h``, the latent dynamics ``d`` and the two-hot reward head ``R``, all conditioned on the task."""
 
     def __init__(
         self,
@@ -57,25 +59,20 @@ class WorldModel(nn.Module):
         size: ModelSize,
         encoder: EncoderConfig,
         bins: TwoHot,
-        log_std_init: float = -0.5,
+        enc_hidden: int | None = None,
+        enc_layers: int = 2,
     ) -> None:
+        """``enc_hidden`` / ``enc_layers``: width and hidden-layer count of ``h`` (default: the heads' width, 2)."""
         super().__init__()
         self.obs_encoder = ObservationEncoder(obs_space, encoder)
         self.task_emb = nn.Embedding(num_tasks, size.task_dim, max_norm=1.0)
         L, H, E, A = size.latent, size.hidden, size.task_dim, action_dim
-        self.h = mlp(self.obs_encoder.out_dim + E, H, L, out_act=SimNorm(size.simnorm_group))
+        self.h = mlp(self.obs_encoder.out_dim + E, enc_hidden or H, L, enc_layers, out_act=SimNorm(size.simnorm_group))
         self.d = mlp(L + A + E, H, L, out_act=SimNorm(size.simnorm_group))
         self.R = mlp(L + A + E, H, bins.bins)
-        self.V = mlp(L + E, H, bins.bins)
-        self.mu = mlp(L + E, H, A)
-        self.log_std = nn.Parameter(torch.full((A,), log_std_init))
         self.bins = bins
-        for head in (self.R, self.V):  # start every value / reward prediction at zero
-            nn.init.zeros_(head[-1].weight)
-            nn.init.zeros_(head[-1].bias)
-        with torch.no_grad():  # a near-zero initial policy mean: the untrained arm holds still (as in ActorCritic)
-            self.mu[-1].weight.mul_(0.01)
-            self.mu[-1].bias.zero_()
+        nn.init.zeros_(self.R[-1].weight)  # every reward prediction starts at zero
+        nn.init.zeros_(self.R[-1].bias)
 
     def task(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         return self.task_emb(obs["task_id"][..., : self.task_emb.num_embeddings].argmax(-1))
@@ -91,14 +88,39 @@ class WorldModel(nn.Module):
     def reward_logits(self, z: torch.Tensor, a: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
         return self.R(torch.cat([z, a, e], -1))
 
+    def reward(self, z: torch.Tensor, a: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+        return self.bins.value(self.reward_logits(z, a, e))
+
+
+class WorldModel(LatentModel):
+    """M3PO's model: the shared latent pieces plus a two-hot state value ``V`` and a Gaussian policy."""
+
+    def __init__(
+        self,
+        obs_space: gym.spaces.Dict,
+        action_dim: int,
+        num_tasks: int,
+        size: ModelSize,
+        encoder: EncoderConfig,
+        bins: TwoHot,
+        log_std_init: float = -0.5,
+    ) -> None:
+        super().__init__(obs_space, action_dim, num_tasks, size, encoder, bins)
+        L, H, E, A = size.latent, size.hidden, size.task_dim, action_dim
+        self.V = mlp(L + E, H, bins.bins)
+        self.mu = mlp(L + E, H, A)
+        self.log_std = nn.Parameter(torch.full((A,), log_std_init))
+        nn.init.zeros_(self.V[-1].weight)  # every value prediction starts at zero
+        nn.init.zeros_(self.V[-1].bias)
+        with torch.no_grad():  # a near-zero initial policy mean: the untrained arm holds still (as in ActorCritic)
+            self.mu[-1].weight.mul_(0.01)
+            self.mu[-1].bias.zero_()
+
     def value_logits(self, z: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
         return self.V(torch.cat([z, e], -1))
 
     def value(self, z: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
         return self.bins.value(self.value_logits(z, e))
-
-    def reward(self, z: torch.Tensor, a: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
-        return self.bins.value(self.reward_logits(z, a, e))
 
     def policy(self, z: torch.Tensor, e: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(mean, log_std) of the Gaussian policy."""
