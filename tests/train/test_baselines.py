@@ -1,10 +1,16 @@
-"""Every baseline under both input regimes through the real CLI: a tiny run checkpoints, resumes to a longer
-budget and evaluates (IMPALA's Ray run is in test_ray_collect.py)."""
+"""Every baseline under its input regimes through the real CLI: a tiny run checkpoints, resumes to a longer
+budget and evaluates; TD-MPC2 also multi-task and after a SIGKILL (IMPALA's Ray run is in
+test_ray_collect.py)."""
 
 from __future__ import annotations
 
 import csv
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -14,11 +20,22 @@ from tests.train.test_trainer import kgm3po
 TINY = ["--num-envs", "2", "--eval-episodes", "1", "--workers", "0", "--update-threads", "1", "--set", "rollout=8"]
 
 
-@pytest.mark.parametrize("obs", ["camera", "camera+kg"])
-@pytest.mark.parametrize("agent", ["ppo", "sac"])
+SETTINGS = {
+    "ppo": ["--set", "hidden=32"],
+    "sac": ["--set", "learning_starts=16", "--set", "batch_size=8"],
+    "tdmpc2": ["--set", "learning_starts=16", "--set", "batch_size=8", "--set", "size=tiny"],
+}
+"""Per-agent ``--set`` values that keep a run tiny."""
+
+
+@pytest.mark.parametrize(
+    ("agent", "obs"),
+    [(a, o) for a in ("ppo", "sac") for o in ("camera", "camera+kg")]
+    + [("tdmpc2", o) for o in ("camera", "camera+kg", "state")],
+)
 def test_train_resume_eval(tmp_path: Path, agent: str, obs: str):
     run = tmp_path / "run"
-    settings = ["--set", "learning_starts=16", "--set", "batch_size=8"] if agent == "sac" else ["--set", "hidden=32"]
+    settings = SETTINGS[agent]
     common = ["--agent", agent, "--obs", obs, "--checkpoint-every", "16", "--eval-every", "1000", "--no-video"]
     common += ["--final-eval-episodes", "1", "--out", str(run), *TINY, *settings]
     kgm3po("train", *common, "--steps", "32")
@@ -32,3 +49,37 @@ def test_train_resume_eval(tmp_path: Path, agent: str, obs: str):
     assert [r["step"] for r in rows] == ["32", "64"]  # one final-evaluation row per run segment
     ev = json.loads(kgm3po("eval", "--run", str(run), "--episodes", "1", "--json").stdout)
     assert 0 <= ev["normalized_score"] <= 1000
+
+
+def test_tdmpc2_multi_task_trains_and_evaluates_every_task(tmp_path: Path):
+    run = tmp_path / "mt"
+    kgm3po(
+        "train", "--agent", "tdmpc2", "--task", "all", "--steps", "48", "--eval-every", "1000", "--no-video",
+        "--final-eval-episodes", "1", "--out", str(run), *TINY, "--num-envs", "6", *SETTINGS["tdmpc2"],
+    )  # fmt: skip
+    summary = json.loads((run / "eval.json").read_text())
+    assert summary["step"] == 48 and len(summary["tasks"]) == 6
+    ev = json.loads(kgm3po("eval", "--run", str(run), "--episodes", "1", "--json").stdout)
+    assert 0 <= ev["normalized_score"] <= 1000
+
+
+def test_tdmpc2_resumes_after_sigkill(tmp_path: Path):
+    run = tmp_path / "run"
+    args = ["train", "--agent", "tdmpc2", "--eval-every", "1000", "--checkpoint-every", "16", "--no-video"]
+    args += ["--final-eval-episodes", "1", "--out", str(run), *TINY, *SETTINGS["tdmpc2"]]
+    proc = subprocess.Popen(  # a budget the run cannot reach before the kill
+        [sys.executable, "-m", "kgm3po.cli.main", *args, "--steps", "1000000"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    ckpts = run / "checkpoints"
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list(ckpts.glob("ckpt_*.pt"))) < 2:
+        time.sleep(0.2)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    saved = sorted(int(p.stem.split("_")[1]) for p in ckpts.glob("ckpt_*.pt"))
+    assert saved, "no checkpoint before the kill"
+    kgm3po(*args, "--steps", str(saved[-1] + 32), "--resume")
+    summary = json.loads((run / "eval.json").read_text())
+    assert summary["step"] == saved[-1] + 32 and summary["resumed_from"] == [saved[-1]]

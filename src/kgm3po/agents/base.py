@@ -77,3 +77,8 @@ class Agent(Protocol):
         ...
 
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+# Optional: ``episodes_ended(done: np.ndarray) -> None``. An agent that carries per-env state from one step to
+# the next (TD-MPC2's warm-started plans) is told after every step which envs' episodes ended, and by the
+# evaluation loop when its single env starts a new episode.

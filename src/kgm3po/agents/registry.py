@@ -36,6 +36,7 @@ AGENTS: dict[str, AgentSpec] = {
     "ppo": AgentSpec("ppo", "PPO", "PPOConfig", None),
     "sac": AgentSpec("sac", "SAC", "SACConfig", None),
     "impala": AgentSpec("impala", "IMPALA", "IMPALAConfig", None),
+    "tdmpc2": AgentSpec("tdmpc2", "TDMPC2", "TDMPC2Config", None),
 }
 """name -> where the agent and its config live, and the observation regime it implies."""
 

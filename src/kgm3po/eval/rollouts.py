@@ -86,11 +86,15 @@ def play(
 ) -> EpisodeStats:
     """The one episode loop: reset with each seed, ``act(obs)`` until the episode ends. ``on_step`` sees the
     env after the reset and after every step; ``frames`` collects ``env.render()`` before every step of
-    the first episode; ``bar`` (tqdm) shows the running success."""
+    the first episode; ``bar`` (tqdm) shows the running success. A policy with a ``reset()`` method (a
+    planner keeping its previous plan) is told of every new episode."""
     stats = EpisodeStats([], [], [])
+    policy_reset = getattr(act, "reset", None)
     for k, seed in enumerate(seeds):
         obs, info = env.reset(seed=seed)
         on_reset()
+        if policy_reset is not None:
+            policy_reset()
         if on_step:
             on_step(env, Transition(k, 0, obs, None, 0.0, info))
         total, steps, info = 0.0, 0, {"success": False}

@@ -68,6 +68,7 @@ class RolloutStepper:
         ro, episodes = self.ro, []
         self.term_sums = []
         ro.clear()
+        ended = getattr(agent, "episodes_ended", None)  # per-env state between steps (``agents.base``)
         for _ in range(T):
             t0 = time.perf_counter()
             action, extras = agent.act(obs_to_torch(self.obs), rng=rng)
@@ -76,6 +77,8 @@ class RolloutStepper:
             ro.add(self.obs, action, extras, reward, term, trunc, nxt, info.get("final_obs"), info.get("_final_obs"))
             self.ep_return += reward
             done = term | trunc
+            if ended is not None and done.any():
+                ended(done)
             self._add_terms(info, done)
             if "reset_failures" in info:
                 self.reset_failures += int(np.sum(info["reset_failures"]))

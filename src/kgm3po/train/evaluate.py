@@ -33,6 +33,13 @@ class AgentPolicy:
         self.value = float(value.reshape(-1)[0]) if value is not None else None
         return action[0]
 
+    def reset(self) -> None:
+        """A new episode starts: agents that carry per-env state between steps (TD-MPC2's warm-started
+        plans, through ``episodes_ended``) forget it."""
+        ended = getattr(self.agent, "episodes_ended", None)
+        if ended is not None:
+            ended(np.ones(1, dtype=bool))
+
 
 def evaluate_agent(
     agent: Any,
