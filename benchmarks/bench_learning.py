@@ -9,7 +9,7 @@
     python benchmarks/bench_learning.py plot RUN...     # curves of run directories -> benchmarks/results/*.png
 
 Each run writes ``runs/bench-<agent>-<obs>-<task>``; an interrupted run continues with the same command
-(``--resume`` is added when the run directory exists), so a budget can span sessions.
+(``--resume`` is added when the run directory exists), so a budget can span several invocations.
 Extra arguments after ``--`` go to every ``kgm3po train`` call (e.g. ``-- --update-threads 1``).
 """
 

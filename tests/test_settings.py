@@ -7,7 +7,7 @@ from typing import ClassVar
 
 import pytest
 
-from kgm3po.agents import agent_config
+from kgm3po.agents import AGENTS, agent_config
 from kgm3po.knowledge.config import kg_config
 from kgm3po.settings import SettingError, override, parse_pairs, parse_value, validate
 
@@ -70,7 +70,7 @@ def test_parse_helpers():
 
 
 def test_every_agent_config_validates_its_defaults_and_refuses_out_of_range_values():
-    for name in ("kg-m3po", "m3po", "ppo", "sac", "impala"):
+    for name in AGENTS:
         agent_config(name)
         with pytest.raises(SettingError, match=r"gamma = 1\.5 is out of range"):
             agent_config(name, {"gamma": 1.5})

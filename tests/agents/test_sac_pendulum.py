@@ -1,8 +1,8 @@
 """SAC learns a task it must solve: Gymnasium's Pendulum-v1 through the shared encoder's privileged ``state`` input.
 
 A check of the SAC code path apart from the manipulation tasks (slow: 8 min on the 2-core VM beside training
-runs; ``pytest -m slow``). Random policy ≈ −1,200 per episode; solved ≈ −150. In session 10 this setting reached
-−140 at 8k env steps.
+runs; ``pytest -m slow``). Random policy ≈ −1,200 per episode; solved ≈ −150. This setting has
+reached −140 at 8k env steps.
 """
 
 from __future__ import annotations

@@ -15,8 +15,12 @@ from kgm3po.tasks import TASK_ORDER, task_class
 
 FO_TASKS = tuple(t for t in TASK_ORDER if not task_class(t).partially_observable)
 PO_TASKS = tuple(t for t in TASK_ORDER if task_class(t).partially_observable)
-BASELINES = ("ppo", "sac", "impala")
-TINY_AGENT_SETTINGS = {"m3po": ("size=tiny",), "kg-m3po": ("size=tiny",)}
+BASELINES = ("ppo", "sac", "impala", "tdmpc2")
+TINY_AGENT_SETTINGS = {
+    "m3po": ("size=tiny",),
+    "kg-m3po": ("size=tiny",),
+    "tdmpc2": ("size=tiny", "learning_starts=16", "batch_size=8"),
+}
 """Per-agent ``--set`` values of the smoke budget (the smallest model where an agent has sizes)."""
 
 
@@ -84,7 +88,14 @@ PLANS: dict[str, Plan] = {
         Plan(
             "multi-task",
             ("all",),
-            (("m3po", "camera"), ("impala", "camera"), ("ppo", "camera"), ("sac", "camera"), ("kg-m3po", "camera+kg")),
+            (
+                ("m3po", "camera"),
+                ("impala", "camera"),
+                ("ppo", "camera"),
+                ("sac", "camera"),
+                ("tdmpc2", "camera"),
+                ("kg-m3po", "camera+kg"),
+            ),
             about="one agent on all tasks of a robot",
         ),
         Plan("po", PO_TASKS, M3PO_PAIR, about="the partially observable tasks, M3PO vs KG-M3PO"),

@@ -30,6 +30,7 @@ from rliable import metrics
 
 from kgm3po.tasks import TASK_ORDER, task_class
 from kgm3po.train.curves import run_summary
+from kgm3po.train.plans import BASELINES
 from kgm3po.train.run_dir import load_config, read_json
 from kgm3po.train.run_log import read_metrics
 
@@ -212,7 +213,7 @@ def improvement_table(mats: dict[tuple[str, str], np.ndarray], robot: str) -> Ta
     rows = []
     for (kg_agent, kg_obs), (cam_agent, cam_obs) in [
         (("kg-m3po", "camera+kg"), ("m3po", "camera")),
-        *(((a, "camera+kg"), (a, "camera")) for a in ("ppo", "sac", "impala")),
+        *(((a, "camera+kg"), (a, "camera")) for a in BASELINES),
     ]:
         x, y = mats.get((kg_agent, kg_obs)), mats.get((cam_agent, cam_obs))
         if x is None or y is None or x.shape[1] != y.shape[1]:
@@ -255,7 +256,7 @@ def cost_table(runs: list[Run]) -> Table:
         sps[(agent, obs)] += rate
         rows.append([agent, obs, task, robot, str(len(cell)), f"{np.mean(wall):.0f}", f"{np.mean(hours):.2f}",
                      f"{np.mean(rate):.0f}" if rate else "n/a"])  # fmt: skip
-    for agent in ("ppo", "sac", "impala"):
+    for agent in BASELINES:
         cam, kg = sps.get((agent, "camera")), sps.get((agent, "camera+kg"))
         if cam and kg:
             rows.append([agent, "kg / camera", "", "", "", "", "", f"{np.mean(cam) / np.mean(kg):.2f}× slower"])

@@ -35,6 +35,8 @@ SPS_2_CORES = {
     ("sac", "camera+kg"): 110.0,
     ("impala", "camera"): 300.0,
     ("impala", "camera+kg"): 220.0,
+    ("tdmpc2", "camera"): 110.0,
+    ("tdmpc2", "camera+kg"): 85.0,
 }
 """Training env-steps/s on a 2-core machine, for the core-hour estimates of ``--dry-run`` (evaluations add
 about a tenth). Measured with ``benchmarks/bench_train.py`` where BENCHMARKS.md has a figure, else
