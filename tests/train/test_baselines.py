@@ -24,6 +24,7 @@ SETTINGS = {
     "ppo": ["--set", "hidden=32"],
     "sac": ["--set", "learning_starts=16", "--set", "batch_size=8"],
     "tdmpc2": ["--set", "learning_starts=16", "--set", "batch_size=8", "--set", "size=tiny"],
+    "dreamerv3": ["--set", "learning_starts=16", "--set", "batch_size=2", "--set", "seq_len=8", "--set", "size=tiny"],
 }
 """Per-agent ``--set`` values that keep a run tiny."""
 
@@ -31,7 +32,7 @@ SETTINGS = {
 @pytest.mark.parametrize(
     ("agent", "obs"),
     [(a, o) for a in ("ppo", "sac") for o in ("camera", "camera+kg")]
-    + [("tdmpc2", o) for o in ("camera", "camera+kg", "state")],
+    + [(a, o) for a in ("tdmpc2", "dreamerv3") for o in ("camera", "camera+kg", "state")],
 )
 def test_train_resume_eval(tmp_path: Path, agent: str, obs: str):
     run = tmp_path / "run"
@@ -63,10 +64,14 @@ def test_tdmpc2_multi_task_trains_and_evaluates_every_task(tmp_path: Path):
     assert 0 <= ev["normalized_score"] <= 1000
 
 
-def test_tdmpc2_resumes_after_sigkill(tmp_path: Path):
+@pytest.mark.parametrize("agent", ["tdmpc2", "dreamerv3"])
+def test_resumes_after_sigkill(tmp_path: Path, agent: str):
+    """DreamerV3's run is multi-task (``--task all``), which also shows its task conditioning working."""
     run = tmp_path / "run"
-    args = ["train", "--agent", "tdmpc2", "--eval-every", "1000", "--checkpoint-every", "16", "--no-video"]
-    args += ["--final-eval-episodes", "1", "--out", str(run), *TINY, *SETTINGS["tdmpc2"]]
+    args = ["train", "--agent", agent, "--eval-every", "1000", "--checkpoint-every", "16", "--no-video"]
+    args += ["--final-eval-episodes", "1", "--out", str(run), *TINY, *SETTINGS[agent]]
+    if agent == "dreamerv3":
+        args += ["--task", "all", "--num-envs", "6", "--checkpoint-every", "48"]
     proc = subprocess.Popen(  # a budget the run cannot reach before the kill
         [sys.executable, "-m", "kgm3po.cli.main", *args, "--steps", "1000000"],
         stdout=subprocess.DEVNULL,
@@ -80,6 +85,6 @@ def test_tdmpc2_resumes_after_sigkill(tmp_path: Path):
     proc.wait()
     saved = sorted(int(p.stem.split("_")[1]) for p in ckpts.glob("ckpt_*.pt"))
     assert saved, "no checkpoint before the kill"
-    kgm3po(*args, "--steps", str(saved[-1] + 32), "--resume")
+    kgm3po(*args, "--steps", str(saved[-1] + 48), "--resume")
     summary = json.loads((run / "eval.json").read_text())
-    assert summary["step"] == saved[-1] + 32 and summary["resumed_from"] == [saved[-1]]
+    assert summary["step"] == saved[-1] + 48 and summary["resumed_from"] == [saved[-1]]

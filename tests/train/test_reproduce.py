@@ -22,7 +22,7 @@ SMOKE = ["single-task", "--budget", "smoke", "--seeds", "1", "--tasks", "pick-cu
 
 def test_plans_expand_to_the_declared_grid():
     runs = grid("single-task", "cpu", seeds=3)
-    assert len(runs) == 6 * 10 * 3 and {r.steps for r in runs} == {500_000}  # 6 tasks × 10 (agent, obs) pairs
+    assert len(runs) == 6 * 12 * 3 and {r.steps for r in runs} == {500_000}  # 6 tasks × 12 (agent, obs) pairs
     assert len({r.name for r in runs}) == len(runs)
     noise = grid("noise", "cpu", seeds=3)
     assert sorted({r.noise for r in noise}) == ["clean", "high", "low"] and len(noise) == 9

@@ -37,6 +37,7 @@ AGENTS: dict[str, AgentSpec] = {
     "sac": AgentSpec("sac", "SAC", "SACConfig", None),
     "impala": AgentSpec("impala", "IMPALA", "IMPALAConfig", None),
     "tdmpc2": AgentSpec("tdmpc2", "TDMPC2", "TDMPC2Config", None),
+    "dreamerv3": AgentSpec("dreamerv3", "DreamerV3", "DreamerV3Config", None),
 }
 """name -> where the agent and its config live, and the observation regime it implies."""
 

@@ -15,11 +15,12 @@ from kgm3po.tasks import TASK_ORDER, task_class
 
 FO_TASKS = tuple(t for t in TASK_ORDER if not task_class(t).partially_observable)
 PO_TASKS = tuple(t for t in TASK_ORDER if task_class(t).partially_observable)
-BASELINES = ("ppo", "sac", "impala", "tdmpc2")
+BASELINES = ("ppo", "sac", "impala", "tdmpc2", "dreamerv3")
 TINY_AGENT_SETTINGS = {
     "m3po": ("size=tiny",),
     "kg-m3po": ("size=tiny",),
     "tdmpc2": ("size=tiny", "learning_starts=16", "batch_size=8"),
+    "dreamerv3": ("size=tiny", "learning_starts=16", "batch_size=2", "seq_len=8"),
 }
 """Per-agent ``--set`` values of the smoke budget (the smallest model where an agent has sizes)."""
 
@@ -94,6 +95,7 @@ PLANS: dict[str, Plan] = {
                 ("ppo", "camera"),
                 ("sac", "camera"),
                 ("tdmpc2", "camera"),
+                ("dreamerv3", "camera"),
                 ("kg-m3po", "camera+kg"),
             ),
             about="one agent on all tasks of a robot",

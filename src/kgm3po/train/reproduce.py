@@ -37,6 +37,8 @@ SPS_2_CORES = {
     ("impala", "camera+kg"): 220.0,
     ("tdmpc2", "camera"): 110.0,
     ("tdmpc2", "camera+kg"): 85.0,
+    ("dreamerv3", "camera"): 110.0,
+    ("dreamerv3", "camera+kg"): 85.0,
 }
 """Training env-steps/s on a 2-core machine, for the core-hour estimates of ``--dry-run`` (evaluations add
 about a tenth). Measured with ``benchmarks/bench_train.py`` where BENCHMARKS.md has a figure, else
