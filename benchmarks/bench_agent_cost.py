@@ -1,5 +1,5 @@
 """Cost of a model-based baseline's update and of acting, per preset and observation regime (BENCHMARKS.md,
-"TD-MPC2" and "DreamerV3").
+"Baseline agents: cost").
 
 Fills the agent's replay from pick-cube (Franka) with uniform-random actions, then times one ``gradient_step``
 (TD-MPC2: one batch of sub-trajectories; DreamerV3: one batch of sequences, world model + actor + critic) and

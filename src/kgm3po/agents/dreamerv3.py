@@ -24,12 +24,13 @@ Choices where the sources differ or are silent: the actor is a Normal with tanh 
 ``actor_grad_cont: backprop``); learning rates and gradient clips from the 2023 configs (model 1e-4 clip
 1000, actor and critic 3e-5 clip 100); discount 1 − 1/333.
 
-Presets (``size``): ``cpu`` (default; deter 256, hidden 128, 32 × 4 classes, decoder depth 8, 2-layer heads) with
-8 × 32 replayed sequences and ``train_ratio`` 1 replayed step per env step, chosen by measured cost on 2 cores (one
-update of 256 replayed steps ≈ 1.2 s of CPU on camera obs, so a 500k-step run spends ≈ 40 min learning); the official
-sizes ``size1m`` (deter 512, hidden 64, 4 classes, depth 4) and ``size12m`` (deter 2048, hidden 256, 16 classes,
-depth 16), with the official replay ``--set batch_size=16 --set seq_len=64 --set train_ratio=512``. Their
-measured cost: BENCHMARKS.md ("DreamerV3").
+Presets (``size``): ``cpu`` (default; deter 256, hidden 128, 32 × 4 classes, decoder depth 8, 2-layer heads)
+with 8 × 32 replayed sequences and ``train_ratio`` 1 replayed step per env step, chosen by measured cost on 2
+cores (one update of 256 replayed steps ≈ 1.0–1.2 s of CPU with images, so a 500k-step run spends ≈ 35–40 min
+learning); the official sizes ``size1m`` (deter 512, hidden 64, 4 classes, depth 4) and ``size12m`` (deter
+2048, hidden 256, 16 classes, depth 16), with the official replay ``--set batch_size=16 --set seq_len=64 --set
+train_ratio=512``. Their measured cost: BENCHMARKS.md ("Baseline agents: cost"), from
+``benchmarks/bench_agent_cost.py``.
 """
 
 from __future__ import annotations

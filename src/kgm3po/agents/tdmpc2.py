@@ -37,11 +37,12 @@ Departures from the official code, and why:
   gradient step until the buffer holds ``learning_starts`` transitions again.
 
 Presets: the default is a CPU preset — ``size=cpu`` (latent 64, heads 128, encoder MLP 256, 5 Qs),
-``batch_size`` 32, ``utd`` 1/16, MPPI 32 samples × 2 iterations, 4 from the policy, 4 elites — chosen so a
-500k-step ``cpu``-budget run takes about an hour and a half on 2 cores. The official 5M setting is
-``--set size=5m --set batch_size=256 --set utd=1 --set plan.samples=512 --set plan.iterations=6 --set
-plan.elites=64 --set plan.policy_samples=24``. The measured cost of each per gradient step and per planned
-step: BENCHMARKS.md ("TD-MPC2"), from ``benchmarks/bench_tdmpc2.py``.
+``batch_size`` 32, ``utd`` 1/16, MPPI 32 samples × 2 iterations, 4 from the policy, 4 elites — chosen so that
+planning and learning add about 10 ms per env step (a 500k-step ``cpu``-budget run: about two hours on 2
+cores). The official 5M setting is ``--set size=5m --set batch_size=256 --set utd=1 --set plan.samples=512
+--set plan.iterations=6 --set plan.elites=64 --set plan.policy_samples=24``. The measured cost of each per
+gradient step and per planned step: BENCHMARKS.md ("Baseline agents: cost"), from
+``benchmarks/bench_agent_cost.py``.
 """
 
 from __future__ import annotations
