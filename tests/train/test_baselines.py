@@ -1,5 +1,5 @@
 """Every baseline under its input regimes through the real CLI: a tiny run checkpoints, resumes to a longer
-budget and evaluates; TD-MPC2 also multi-task and after a SIGKILL (IMPALA's Ray run is in
+budget and evaluates; TD-MPC2 and DreamerV3 also multi-task after a SIGKILL (IMPALA's Ray run is in
 test_ray_collect.py)."""
 
 from __future__ import annotations
@@ -52,26 +52,14 @@ def test_train_resume_eval(tmp_path: Path, agent: str, obs: str):
     assert 0 <= ev["normalized_score"] <= 1000
 
 
-def test_tdmpc2_multi_task_trains_and_evaluates_every_task(tmp_path: Path):
-    run = tmp_path / "mt"
-    kgm3po(
-        "train", "--agent", "tdmpc2", "--task", "all", "--steps", "48", "--eval-every", "1000", "--no-video",
-        "--final-eval-episodes", "1", "--out", str(run), *TINY, "--num-envs", "6", *SETTINGS["tdmpc2"],
-    )  # fmt: skip
-    summary = json.loads((run / "eval.json").read_text())
-    assert summary["step"] == 48 and len(summary["tasks"]) == 6
-    ev = json.loads(kgm3po("eval", "--run", str(run), "--episodes", "1", "--json").stdout)
-    assert 0 <= ev["normalized_score"] <= 1000
-
-
 @pytest.mark.parametrize("agent", ["tdmpc2", "dreamerv3"])
 def test_resumes_after_sigkill(tmp_path: Path, agent: str):
-    """DreamerV3's run is multi-task (``--task all``), which also shows its task conditioning working."""
+    """Multi-task (``--task all``, one env per task): the run resumes from its last checkpoint and evaluates
+    every task."""
     run = tmp_path / "run"
     args = ["train", "--agent", agent, "--eval-every", "1000", "--checkpoint-every", "16", "--no-video"]
     args += ["--final-eval-episodes", "1", "--out", str(run), *TINY, *SETTINGS[agent]]
-    if agent == "dreamerv3":
-        args += ["--task", "all", "--num-envs", "6", "--checkpoint-every", "48"]
+    args += ["--task", "all", "--num-envs", "6", "--checkpoint-every", "48"]
     proc = subprocess.Popen(  # a budget the run cannot reach before the kill
         [sys.executable, "-m", "kgm3po.cli.main", *args, "--steps", "1000000"],
         stdout=subprocess.DEVNULL,
@@ -88,3 +76,4 @@ def test_resumes_after_sigkill(tmp_path: Path, agent: str):
     kgm3po(*args, "--steps", str(saved[-1] + 48), "--resume")
     summary = json.loads((run / "eval.json").read_text())
     assert summary["step"] == saved[-1] + 48 and summary["resumed_from"] == [saved[-1]]
+    assert len(summary["tasks"]) == 6
