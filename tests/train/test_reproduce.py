@@ -110,3 +110,13 @@ def test_smoke_grid_runs_on_ray_skips_done_runs_resumes_and_reports(tmp_path: Pa
     assert not mismatch and not errors, mismatch
     md = (a / "report.md").read_text()
     assert "| pick-place | 24 | FO | m3po | not run |" in md and "(n=1)" in md
+
+
+def test_mean_ci_of_several_seeds_is_a_bootstrap_interval_around_the_mean():
+    from kgm3po.train.report import mean_ci
+
+    assert mean_ci([5.0]) == (5.0, 5.0, 5.0)
+    m, lo, hi = mean_ci([1.0, 3.0])
+    assert m == 2.0 and lo == 1.0 and hi == 3.0  # two seeds: the bootstrap means span the two values
+    m, lo, hi = mean_ci([0.0, 1.0, 2.0, 3.0, 10.0])
+    assert m == 3.2 and 0.0 <= lo < m < hi <= 10.0 and mean_ci([0.0, 1.0, 2.0, 3.0, 10.0]) == (m, lo, hi)

@@ -100,7 +100,8 @@ def mean_ci(values: list[float]) -> tuple[float, float, float]:
         return v, v, v
     np.random.seed(0)
     point, ci = rly.get_interval_estimates({"x": x}, metrics.aggregate_mean, reps=BOOTSTRAP_REPS)
-    return float(point["x"]), float(ci["x"][0]), float(ci["x"][1])
+    lo, hi = np.ravel(ci["x"])  # rliable gives the interval as a (2, 1) array for one metric
+    return float(point["x"]), float(lo), float(hi)
 
 
 def aggregates(matrix: np.ndarray) -> dict[str, tuple[float, float, float]]:
