@@ -130,7 +130,7 @@ def test_the_web_viewer_shows_the_recording_in_headless_chromium(po_pick: Path, 
             shot, shown = tmp_path / "viewer.png", 0.0
             for _ in range(30):  # the wasm viewer loads, then streams the recording in
                 page.wait_for_timeout(2000)
-                page.screenshot(path=str(shot))
+                page.screenshot(path=str(shot), timeout=120_000)  # software GL on a busy machine is slow
                 pixels = np.asarray(Image.open(shot).convert("RGB")).reshape(-1, 3)
                 shown = len(wanted & {tuple(c) for c in pixels}) / len(wanted)
                 if shown > 0.5:
