@@ -6,16 +6,11 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
 
-from tests.train.test_trainer import kgm3po
+from tests.train.test_trainer import kgm3po, kill_after_two_checkpoints
 
 TINY = ["--num-envs", "2", "--eval-episodes", "1", "--workers", "0", "--update-threads", "1", "--set", "rollout=8"]
 
@@ -60,19 +55,7 @@ def test_resumes_after_sigkill(tmp_path: Path, agent: str):
     args = ["train", "--agent", agent, "--eval-every", "1000", "--checkpoint-every", "16", "--no-video"]
     args += ["--final-eval-episodes", "1", "--out", str(run), *TINY, *SETTINGS[agent]]
     args += ["--task", "all", "--num-envs", "6", "--checkpoint-every", "48"]
-    proc = subprocess.Popen(  # a budget the run cannot reach before the kill
-        [sys.executable, "-m", "kgm3po.cli.main", *args, "--steps", "1000000"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    ckpts = run / "checkpoints"
-    deadline = time.time() + 300
-    while time.time() < deadline and len(list(ckpts.glob("ckpt_*.pt"))) < 2:
-        time.sleep(0.2)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    saved = sorted(int(p.stem.split("_")[1]) for p in ckpts.glob("ckpt_*.pt"))
-    assert saved, "no checkpoint before the kill"
+    saved = kill_after_two_checkpoints(args, run / "checkpoints")
     kgm3po(*args, "--steps", str(saved[-1] + 48), "--resume")
     summary = json.loads((run / "eval.json").read_text())
     assert summary["step"] == saved[-1] + 48 and summary["resumed_from"] == [saved[-1]]

@@ -67,6 +67,24 @@ def test_train_then_eval(tmp_path: Path, agent: str):
     assert {"success_rate", "mean_return", "normalized_score"} <= set(ev) and 0 <= ev["normalized_score"] <= 1000
 
 
+def kill_after_two_checkpoints(args: list[str], ckpts: Path) -> list[int]:
+    """Start ``kgm3po *args`` on a budget it cannot reach, SIGKILL it once ``ckpts`` holds two checkpoints
+    (or after 300 s); the saved checkpoints' steps, ascending (at least one)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "kgm3po.cli.main", *args, "--steps", "1000000"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list(ckpts.glob("ckpt_*.pt"))) < 2:
+        time.sleep(0.2)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    saved = sorted(int(p.stem.split("_")[1]) for p in ckpts.glob("ckpt_*.pt"))
+    assert saved, "no checkpoint before the kill"
+    return saved
+
+
 def test_resume_after_sigkill_and_corrupted_checkpoint(tmp_path: Path):
     run = tmp_path / "run"
     args = [
@@ -84,20 +102,8 @@ def test_resume_after_sigkill_and_corrupted_checkpoint(tmp_path: Path):
         str(run),
         *TINY,
     ]
-    # a budget the run cannot reach before the kill, so the kill never races the end of the run
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "kgm3po.cli.main", *args, "--steps", "1000000"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
     ckpts = run / "checkpoints"
-    deadline = time.time() + 300
-    while time.time() < deadline and len(list(ckpts.glob("ckpt_*.pt"))) < 2:
-        time.sleep(0.2)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    saved = sorted(int(p.stem.split("_")[1]) for p in ckpts.glob("ckpt_*.pt"))
-    assert saved, "no checkpoint before the kill"
+    saved = kill_after_two_checkpoints(args, ckpts)
     end = saved[-1] + 32
     args += ["--steps", str(end)]
     # a kill mid-write can leave a partial temp file: resume must ignore it

@@ -74,7 +74,7 @@ from torchrl.objectives import (
 from torchrl.objectives.utils import ValueEstimators
 
 from kgm3po.agents.base import AgentConfig
-from kgm3po.agents.replay import CompactObs
+from kgm3po.agents.replay import CompactObs, mean_metrics
 from kgm3po.agents.rollout import Rollout, index
 from kgm3po.models import EncoderConfig, ObservationEncoder
 from kgm3po.settings import Bounds
@@ -467,15 +467,12 @@ class DreamerV3:
         n = ro.T * ro.N
         self.store(ro)
         self.env_steps += n
-        stats: dict[str, list[float]] = {}
+        steps = 0
         if len(self.buffer) >= max(c.learning_starts, c.seq_len):
             self.debt += c.train_ratio * n / (c.batch_size * c.seq_len)
             steps = math.floor(self.debt)
             self.debt -= steps
-            for _ in range(steps):
-                for k, v in self.gradient_step().items():
-                    stats.setdefault(k, []).append(v)
-        out = {k: float(np.mean(v)) for k, v in stats.items()}
+        out = mean_metrics(self.gradient_step, steps)
         out.update(buffer_size=float(len(self.buffer)), updates=float(self.updates))
         return out
 
@@ -505,11 +502,13 @@ class DreamerV3:
 
     # ---------------------------------------------------------------- checkpoints
     def modules(self) -> dict[str, nn.Module]:
-        return {"encoder": self.encoder, "world_model": self.world_model, "actor": self.actor, "loss": self.loss}
+        """What a checkpoint holds: the encoder, and the loss (world model, actor, critic, slow critic and the
+        return-normalisation EMA are all inside it)."""
+        return {"encoder": self.encoder, "loss": self.loss}
 
     def state_dict(self) -> dict[str, Any]:
-        """Networks (the slow critic and the return-normalisation EMA live in the loss), optimisers and counters;
-        not the replay buffer (as SAC: after a resume no update until it holds ``learning_starts`` steps)."""
+        """Networks (``modules``), optimisers and counters; not the replay buffer (as SAC: after a resume no
+        update until it holds ``learning_starts`` steps)."""
         return {
             **{k: m.state_dict() for k, m in self.modules().items()},
             "model_optim": self.model_optim.state_dict(),

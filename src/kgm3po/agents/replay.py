@@ -1,4 +1,5 @@
-"""Compact replay storage of observations, shared by the replay agents (SAC, TD-MPC2).
+"""Compact replay storage of observations and the gradient-step loop, shared by the replay agents (SAC, TD-MPC2,
+DreamerV3).
 
 Graph node features and the goal embedding are stored in float16, edge masks bit-packed and ``goal_node`` as
 int16; images stay uint8. Bytes per transition: the SAC docstring.
@@ -7,9 +8,11 @@ int16; images stay uint8. Bytes per transition: the SAC docstring.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 import torch
 import torch.nn.functional as F  # noqa: N812
 
@@ -64,3 +67,12 @@ class CompactObs:
                 "goal_node": g["goal_node"].long(),
             }
         return out
+
+
+def mean_metrics(step: Callable[[], dict[str, float]], count: int) -> dict[str, float]:
+    """Call ``step`` (one gradient step) ``count`` times; each of its metrics averaged over the calls."""
+    stats: dict[str, list[float]] = {}
+    for _ in range(count):
+        for k, v in step().items():
+            stats.setdefault(k, []).append(v)
+    return {k: float(np.mean(v)) for k, v in stats.items()}

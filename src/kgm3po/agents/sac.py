@@ -61,7 +61,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from kgm3po.agents.base import AgentConfig
 from kgm3po.agents.common import mlp, random_shift, squashed_gaussian
-from kgm3po.agents.replay import CompactObs
+from kgm3po.agents.replay import CompactObs, mean_metrics
 from kgm3po.agents.rollout import Rollout, flatten
 from kgm3po.models import EncoderConfig, ObservationEncoder, encoder_config
 from kgm3po.settings import Bounds
@@ -262,15 +262,12 @@ class SAC:
         n = ro.T * ro.N
         self.store(ro)
         self.env_steps += n
-        stats: dict[str, list[float]] = {}
+        steps = 0
         if len(self.buffer) >= max(c.learning_starts, 1):
             self.utd_debt += c.utd * n
             steps = math.floor(self.utd_debt + 0.5)
             self.utd_debt -= steps
-            for _ in range(steps):
-                for k, v in self.gradient_step().items():
-                    stats.setdefault(k, []).append(v)
-        out = {k: float(np.mean(v)) for k, v in stats.items()}
+        out = mean_metrics(self.gradient_step, steps)
         out.update(buffer_size=float(len(self.buffer)), grad_steps=float(self.grad_steps), alpha=self.alpha)
         return out
 

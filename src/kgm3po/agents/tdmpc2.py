@@ -65,7 +65,7 @@ from torchrl.data.replay_buffers.samplers import SliceSampler
 from kgm3po.agents.base import AgentConfig
 from kgm3po.agents.common import TwoHot, mlp, random_shift, squashed_gaussian
 from kgm3po.agents.planner import PlannerConfig
-from kgm3po.agents.replay import CompactObs
+from kgm3po.agents.replay import CompactObs, mean_metrics
 from kgm3po.agents.rollout import Rollout, flatten
 from kgm3po.agents.world_model import LatentModel, ModelSize
 from kgm3po.models import EncoderConfig
@@ -447,15 +447,12 @@ class TDMPC2:
         n = ro.T * ro.N
         self.store(ro)
         self.env_steps += n
-        stats: dict[str, list[float]] = {}
+        steps = 0
         if len(self.buffer) >= max(c.learning_starts, c.plan.horizon):
             self.utd_debt += c.utd * n
             steps = math.floor(self.utd_debt + 0.5)
             self.utd_debt -= steps
-            for _ in range(steps):
-                for k, v in self.gradient_step().items():
-                    stats.setdefault(k, []).append(v)
-        out = {k: float(np.mean(v)) for k, v in stats.items()}
+        out = mean_metrics(self.gradient_step, steps)
         out.update(buffer_size=float(len(self.buffer)), grad_steps=float(self.grad_steps), pi_scale=self.scale.value)
         return out
 
