@@ -13,6 +13,7 @@ import pytest
 from tests.train.test_trainer import kgm3po, kill_after_two_checkpoints
 
 TINY = ["--num-envs", "2", "--eval-episodes", "1", "--workers", "0", "--update-threads", "1", "--set", "rollout=8"]
+TINY += ["--no-overlap"]
 
 
 SETTINGS = {

@@ -15,7 +15,7 @@ GOLDEN = Path(__file__).parent.parent / "data" / "kg-m3po-tiny-metrics.csv"
 ARGS = [
     "train", "--agent", "kg-m3po", "--steps", "128", "--num-envs", "2", "--workers", "0", "--eval-every", "64",
     "--eval-episodes", "2", "--final-eval-episodes", "2", "--checkpoint-every", "64", "--no-video",
-    "--set", "rollout=8", "--set", "size=tiny", "--update-threads", "1",
+    "--set", "rollout=8", "--set", "size=tiny", "--update-threads", "1", "--no-overlap",
 ]  # fmt: skip
 
 

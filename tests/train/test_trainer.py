@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-FAST = ["--workers", "0", "--set", "rollout=8", "--set", "size=tiny", "--update-threads", "1"]
+FAST = ["--workers", "0", "--set", "rollout=8", "--set", "size=tiny", "--update-threads", "1", "--no-overlap"]
+"""Tiny-run settings; overlapped collection is left to ``test_overlap.py`` (Ray's start-up would dominate)."""
 TINY = ["--num-envs", "2", "--eval-episodes", "1", *FAST]
 
 

@@ -146,6 +146,7 @@ def test_the_web_viewer_shows_the_recording_in_headless_chromium(po_pick: Path, 
 def test_view_replays_a_freshly_trained_run(tmp_path: Path):
     run = tmp_path / "run"
     fast = ["--workers", "0", "--num-envs", "2", "--set", "rollout=8", "--set", "size=tiny", "--update-threads", "1"]
+    fast += ["--no-overlap"]
     train = ["train", "--steps", "16", "--eval-every", "16", "--eval-episodes", "1", "--final-eval-episodes", "1"]
     subprocess.run([sys.executable, "-m", "kgm3po.cli.main", *train, *fast, "--out", str(run)], check=True,
                    capture_output=True, timeout=600)  # fmt: skip

@@ -79,6 +79,9 @@ class Agent(Protocol):
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
 
+# Optional: ``policy_state() -> dict`` / ``load_policy_state(state)``: an agent with them whose ``collector`` is
+# ``"vector"`` can be collected for by an acting copy in a Ray actor while it learns (``TrainConfig.overlap``);
+# the state is what ``act`` reads (weights, schedule progress), never an optimiser.
 # Optional: ``episodes_ended(done: np.ndarray) -> None``. An agent that carries per-env state from one step to
 # the next (TD-MPC2's warm-started plans) is told after every step which envs' episodes ended, and by the
 # evaluation loop when its single env starts a new episode.

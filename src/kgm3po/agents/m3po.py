@@ -300,6 +300,15 @@ class M3PO:
         return loss, (cons / H).item(), (rew / H).item()
 
     # ---------------------------------------------------------------- state
+    def policy_state(self) -> dict[str, Any]:
+        """What an acting copy needs (``--overlap``): the model's weights and buffers, no optimiser, and the
+        schedules' progress."""
+        return {"model": self.model.state_dict(), "progress": self.progress}
+
+    def load_policy_state(self, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(state["model"])
+        self.progress = float(state["progress"])
+
     def state_dict(self) -> dict[str, Any]:
         return {
             "model": self.model.state_dict(),

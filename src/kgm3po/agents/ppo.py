@@ -146,6 +146,15 @@ class PPO:
         out["lr"] = self.optim.param_groups[0]["lr"]
         return out
 
+    def policy_state(self) -> dict[str, Any]:
+        """What an acting copy needs (``--overlap``): the model's weights and buffers, no optimiser, and the
+        schedules' progress."""
+        return {"model": self.model.state_dict(), "progress": self.progress}
+
+    def load_policy_state(self, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(state["model"])
+        self.progress = float(state["progress"])
+
     def state_dict(self) -> dict[str, Any]:
         return {"model": self.model.state_dict(), "optim": self.optim.state_dict(), "config": asdict(self.cfg)}
 

@@ -238,7 +238,17 @@ def build_parser() -> argparse.ArgumentParser:
     _kg_flags(tr)
     tr.add_argument("--no-video", action="store_true")
     tr.add_argument("--update-threads", type=int, default=0, help="torch threads in updates (0: one per core)")
-    tr.add_argument("--ray-address", default=None, help="impala: the Ray cluster to join (default: a local one)")
+    overlap = tr.add_mutually_exclusive_group()
+    overlap.add_argument(
+        "--overlap",
+        action="store_true",
+        default=None,
+        help="ppo / m3po / kg-m3po: collect the next rollout in a Ray actor while updating on the last one",
+    )
+    overlap.add_argument("--no-overlap", dest="overlap", action="store_false", help="collect and update in turn")
+    tr.add_argument(
+        "--ray-address", default=None, help="impala and overlap: the Ray cluster to join (default: a local one)"
+    )
     tr.add_argument("--out", type=Path, default=None, help="run directory (default runs/<agent>-<task>-<robot>-<time>)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
     ev = sub.add_parser("eval", help="evaluate a run's newest checkpoint (deterministic policy)")
@@ -477,6 +487,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         split=args.split,
         reward_weights=_reward_weights(args.reward_weight),
         ray_address=args.ray_address,
+        overlap=TrainConfig.overlap if args.overlap is None else args.overlap,
     )
     run = train(cfg, out=args.out, resume=args.resume)
     summary = json.loads((run / "eval.json").read_text())

@@ -59,6 +59,11 @@ class RolloutStepper:
         """Per-term sums of the episodes finished in the latest ``run`` (what the reward was made of)."""
         self.ro: Rollout | None = None
         self.act_s = 0.0
+        """Seconds in ``agent.act`` since the start (planning included)."""
+        self.plan_s = 0.0
+        """Seconds of that the agent spent planning (its ``plan_s``)."""
+        self.unroll_s = 0.0
+        """Seconds in ``run`` since the start."""
         self.reset_failures = 0
         """Resets that raised and were retried with a fresh draw (``BatchedVectorEnv``), since the start."""
 
@@ -66,6 +71,7 @@ class RolloutStepper:
         if self.ro is None or self.ro.T != T:
             self.ro = Rollout(T, self.obs, self.venv.single_action_space.shape[0])
         ro, episodes = self.ro, []
+        t_run, plan0 = time.perf_counter(), getattr(agent, "plan_s", 0.0)
         self.term_sums = []
         ro.clear()
         ended = getattr(agent, "episodes_ended", None)  # per-env state between steps (``agents.base``)
@@ -89,6 +95,8 @@ class RolloutStepper:
                 for v in self.ep_terms.values():
                     v[i] = 0.0
             self.obs = nxt
+        self.unroll_s += time.perf_counter() - t_run
+        self.plan_s += getattr(agent, "plan_s", 0.0) - plan0
         return ro, episodes
 
     def _add_terms(self, info: dict, done: np.ndarray) -> None:
@@ -115,6 +123,15 @@ class VectorCollector:
     @property
     def act_s(self) -> float:
         return self.stepper.act_s
+
+    @property
+    def plan_s(self) -> float:
+        return self.stepper.plan_s
+
+    @property
+    def env_s(self) -> float:
+        """Seconds of collection besides acting: stepping the envs, mostly."""
+        return max(self.stepper.unroll_s - self.stepper.act_s, 0.0)
 
     @property
     def term_sums(self) -> list[dict[str, float]]:

@@ -53,7 +53,18 @@ BUDGETS: dict[str, Budget] = {
     b.name: b
     for b in (
         Budget(
-            "smoke", 64, 64, 2, 32, 1, 2, 32, 0.5, ("--set", "rollout=8", "--workers", "0", "--no-video"), True, 1.0
+            "smoke",
+            64,
+            64,
+            2,
+            32,
+            1,
+            2,
+            32,
+            0.5,
+            ("--set", "rollout=8", "--workers", "0", "--no-video", "--no-overlap"),
+            True,
+            1.0,
         ),
         Budget("cpu", 500_000, 500_000, 16, 50_000, 20, 50, 25_000, 0.04, ("--update-threads", "1", "--no-video")),
         Budget("paper", 400_000_000, 400_000_000, 64, 4_000_000, 20, 100, 1_000_000, 0.01),

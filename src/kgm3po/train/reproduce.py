@@ -117,6 +117,8 @@ def run_grid(
     Returns the names of the runs that failed."""
     import ray
 
+    from kgm3po.train.ray_collect import NORMAL_PRIORITY
+
     out = Path(out).resolve()  # Ray workers need not share this process's working directory
     todo = [s for s in specs if run_state(s.directory(out)) != "done"]
     for s in specs:
@@ -134,9 +136,6 @@ def run_grid(
         if ray_address:
             ray.init(address=ray_address, log_to_driver=False, logging_level="WARNING")
         else:
-            # Ray runs task workers at niceness 15 by default: a training run would then starve beside any
-            # other job on the machine
-            os.environ.setdefault("RAY_worker_niceness", "0")
             ray.init(address="local", num_cpus=os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
                      logging_level="WARNING")  # fmt: skip
         started = True
@@ -146,7 +145,8 @@ def run_grid(
         need = min(todo[0].budget.cpus_per_run, cpus)
         if max_parallel:  # the user's cap wins: that many runs share the cores
             need = min(need, cpus / max_parallel)
-        remote = ray.remote(num_cpus=need, max_retries=0)(train_subprocess)
+        # at niceness 0: a run must not starve beside other jobs on the machine
+        remote = ray.remote(num_cpus=need, max_retries=0, runtime_env=NORMAL_PRIORITY)(train_subprocess)
         limit = max_parallel or max(int(cpus // need), 1)
         pending: dict[Any, RunSpec] = {}
         queue, finished = list(todo), 0

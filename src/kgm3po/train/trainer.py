@@ -123,7 +123,12 @@ class TrainConfig:
     """``camera``, ``camera+kg`` or ``state`` for the baselines (empty: ``camera``); implied by ``m3po`` /
     ``kg-m3po``."""
     ray_address: str | None = None
-    """IMPALA: the Ray cluster to join (None: start a local Ray instance)."""
+    """IMPALA and ``overlap``: the Ray cluster to join (None: start a local Ray instance)."""
+    overlap: bool = False
+    """PPO and M3PO / KG-M3PO: collect the next rollout in a Ray actor, with the previous update's weights,
+    while the learner updates on the last one (the stored log-probabilities are the acting weights', so the
+    lag is one update). Off: collection and updates take turns in this process. Either way a seed fixes the
+    run; the two give different runs. Figures: BENCHMARKS.md ("Overlapped collection")."""
     split: str = "train"
     """Split of the training and evaluation envs (``train``; ``novel``: held-out colours, sizes, layouts)."""
     kg: dict[str, Any] = field(default_factory=dict)
@@ -215,11 +220,20 @@ def _agent_settings(agent: str, overrides_json: str) -> Any:
     return agent_config(agent, json.loads(overrides_json))
 
 
-def _collector(cfg: TrainConfig, agent_collector: str, seed: int):
-    if agent_collector == "ray":
-        from kgm3po.train.ray_collect import RayCollector  # Ray is imported only by the agents that use it
+def overlaps(cfg: TrainConfig) -> bool:
+    """Whether the run collects in a Ray actor while it learns: ``overlap`` on and an agent that can hand its
+    acting weights over (``policy_state``) and is stepped by the trainer (not IMPALA, which has its own)."""
+    cls = AGENTS[cfg.agent].load()[0]
+    return cfg.overlap and cls.collector == "vector" and hasattr(cls, "policy_state")
 
-        return RayCollector(cfg, seed)
+
+def _collector(cfg: TrainConfig, agent_collector: str, seed: int):
+    if agent_collector == "ray" or overlaps(cfg):
+        from kgm3po.train.ray_collect import RayCollector  # Ray is imported only by the runs that use it
+
+        if agent_collector == "ray":
+            return RayCollector(cfg, seed)
+        return RayCollector(cfg, seed, actors=1, batch=1, workers=cfg.workers)
     return VectorCollector(cfg, seed)
 
 
@@ -310,7 +324,7 @@ def _train_until_budget(cfg, agent, collector, log, ckpts, rng, prog: _Progress,
     recent_return: deque[float] = deque(maxlen=50)
     recent_terms: deque[dict[str, float]] = deque(maxlen=50)
     bar = tqdm(total=cfg.steps, initial=prog.step, disable=not progress, unit="step", dynamic_ncols=True)
-    timing = {"collect_s": 0.0, "act_s": 0.0, "plan_s": 0.0, "update_s": 0.0, "steps": 0}
+    timing = {"collect_s": 0.0, "env_s": 0.0, "act_s": 0.0, "plan_s": 0.0, "update_s": 0.0, "steps": 0}
     t_start, step_start = time.perf_counter(), prog.step
     while prog.step < cfg.steps:
         # collect
@@ -331,8 +345,9 @@ def _train_until_budget(cfg, agent, collector, log, ckpts, rng, prog: _Progress,
         t2 = time.perf_counter()
         timing["collect_s"] += t1 - t0
         timing["update_s"] += t2 - t1
+        timing["env_s"] = collector.env_s
         timing["act_s"] = collector.act_s
-        timing["plan_s"] = getattr(agent, "plan_s", 0.0)
+        timing["plan_s"] = collector.plan_s
         timing["steps"] = prog.step - step_start
         sps = (prog.step - step_start) / (time.perf_counter() - t_start)
         metrics.update(
@@ -373,11 +388,17 @@ pass, the planner, the learning updates."""
 
 
 def time_shares(timing: dict) -> dict[str, float]:
-    """Fractions of collection plus updates: env stepping, acting, planning, updates (they sum to 1)."""
-    busy = max(timing["collect_s"] + timing["update_s"], 1e-9)
+    """Fractions of the work of collection plus updates: env stepping, acting, planning, updates (they sum to
+    1). Taking turns, the work is the wall time; overlapped, collection and updates run side by side and the
+    work exceeds it."""
     act = max(timing["act_s"] - timing["plan_s"], 0.0)
-    env = max(timing["collect_s"] - timing["act_s"], 0.0)
-    return {"env": env / busy, "act": act / busy, "plan": timing["plan_s"] / busy, "update": timing["update_s"] / busy}
+    work = max(timing["env_s"] + act + timing["plan_s"] + timing["update_s"], 1e-9)
+    return {
+        "env": timing["env_s"] / work,
+        "act": act / work,
+        "plan": timing["plan_s"] / work,
+        "update": timing["update_s"] / work,
+    }
 
 
 def _summary(prog: _Progress, final: dict, timing: dict, reset_failures: int) -> dict:
@@ -392,6 +413,7 @@ def _summary(prog: _Progress, final: dict, timing: dict, reset_failures: int) ->
         "normalized_score": float(np.mean([r["normalized_score"] for r in final.values()])),
         "wall_s": round(busy, 2),
         "collect_s": round(timing["collect_s"], 2),
+        "env_s": round(timing["env_s"], 2),
         "act_and_plan_s": round(timing["act_s"], 2),
         "plan_s": round(timing["plan_s"], 2),
         "update_s": round(timing["update_s"], 2),
