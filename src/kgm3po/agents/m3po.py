@@ -226,9 +226,9 @@ class M3PO:
         return out
 
     def _latents(self, ro: Rollout) -> tuple[torch.Tensor, torch.Tensor]:
-        """(T*N, L) latents of the observations (stored at act time, same parameters) and of the true next
-        observations: the next step's latent within an episode, freshly encoded at episode ends and for the
-        rollout's last step."""
+        """(T*N, L) latents of the observations (stored at act time: the same parameters, or with ``--overlap``
+        the acting copy's, one update old, as its stored values are) and of the true next observations: the
+        next step's latent within an episode, freshly encoded at episode ends and for the rollout's last step."""
         z = ro.extras["latent"]
         zn = next_step(ro, z, lambda o: self.model.encode(o)[0])
         return z.reshape(ro.T * ro.N, -1), zn.reshape(ro.T * ro.N, -1)
