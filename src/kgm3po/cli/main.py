@@ -243,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--overlap",
         action="store_true",
         default=None,
-        help="ppo / m3po / kg-m3po: collect the next rollout in a Ray actor while updating on the last one",
+        help="ppo / m3po / kg-m3po (default): collect the next rollout in a Ray actor while updating on the last",
     )
     overlap.add_argument("--no-overlap", dest="overlap", action="store_false", help="collect and update in turn")
     tr.add_argument(

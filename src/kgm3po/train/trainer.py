@@ -115,8 +115,9 @@ class TrainConfig:
     video: bool = True
     """Record one final evaluation episode to eval.mp4."""
     update_threads: int = 0
-    """Torch threads during updates (0: one per core). Use 1 when other jobs share the machine: OpenMP
-    threads spinning against busy cores slow small batches down by orders of magnitude."""
+    """Torch threads during updates (0: one per core, or 1 when ``overlap`` collects meanwhile: the actor and
+    its env workers hold the other cores). Use 1 when other jobs share the machine: OpenMP threads spinning
+    against busy cores slow small batches down by orders of magnitude."""
     agent_config: dict[str, Any] = field(default_factory=dict)
     """Overrides of the agent's config fields (e.g. {"planner": False})."""
     obs: str = ""
@@ -124,7 +125,7 @@ class TrainConfig:
     ``kg-m3po``."""
     ray_address: str | None = None
     """IMPALA and ``overlap``: the Ray cluster to join (None: start a local Ray instance)."""
-    overlap: bool = False
+    overlap: bool = True
     """PPO and M3PO / KG-M3PO: collect the next rollout in a Ray actor, with the previous update's weights,
     while the learner updates on the last one (the stored log-probabilities are the acting weights', so the
     lag is one update). Off: collection and updates take turns in this process. Either way a seed fixes the
@@ -302,7 +303,7 @@ def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) ->
         # One intra-op thread while acting: the env workers hold the cores then, and OpenMP threads spinning
         # against busy cores made a batch-2 conv stack 100x slower on 2 cores. During the update the workers
         # wait, so it may use more (``update_threads``; 1 is the safe choice on a busy machine).
-        update_threads = cfg.update_threads or os.cpu_count() or 1
+        update_threads = cfg.update_threads or (1 if overlaps(cfg) else os.cpu_count() or 1)
         torch.set_num_threads(1)
         timing = _train_until_budget(cfg, agent, collector, log, ckpts, rng, prog, update_threads, progress)
         final = _evaluate(
