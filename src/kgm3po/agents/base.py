@@ -81,7 +81,25 @@ class Agent(Protocol):
 
 # Optional: ``policy_state() -> dict`` / ``load_policy_state(state)``: an agent with them whose ``collector`` is
 # ``"vector"`` can be collected for by an acting copy in a Ray actor while it learns (``TrainConfig.overlap``);
-# the state is what ``act`` reads (weights, schedule progress), never an optimiser.
+# the state is what ``act`` reads (weights, schedule progress), never an optimiser. ``ModelPolicyState`` gives
+# them to an agent whose ``act`` reads only ``self.model`` and ``self.progress``.
 # Optional: ``episodes_ended(done: np.ndarray) -> None``. An agent that carries per-env state from one step to
 # the next (TD-MPC2's warm-started plans) is told after every step which envs' episodes ended, and by the
 # evaluation loop when its single env starts a new episode.
+
+
+class ModelPolicyState:
+    """``policy_state`` / ``load_policy_state`` for an agent that acts from ``self.model`` and ``self.progress``
+    alone (PPO, M3PO)."""
+
+    model: torch.nn.Module
+    progress: float
+
+    def policy_state(self) -> dict[str, Any]:
+        """What an acting copy needs (``--overlap``): the model's weights and buffers, no optimiser, and the
+        schedules' progress."""
+        return {"model": self.model.state_dict(), "progress": self.progress}
+
+    def load_policy_state(self, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(state["model"])
+        self.progress = float(state["progress"])

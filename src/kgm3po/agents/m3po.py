@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from kgm3po.agents.base import CLIPPED_PG_BOUNDS, AgentConfig
+from kgm3po.agents.base import CLIPPED_PG_BOUNDS, AgentConfig, ModelPolicyState
 from kgm3po.agents.common import RunningScale, TwoHot, gaussian_entropy, gaussian_log_prob, linear_schedule
 from kgm3po.agents.planner import PlannerConfig, plan
 from kgm3po.agents.returns import clipped_surrogate, gae
@@ -121,7 +121,7 @@ class M3POConfig(AgentConfig):
     choices: ClassVar[dict[str, tuple[Any, ...]]] = {"size": tuple(MODEL_SIZES)}
 
 
-class M3PO:
+class M3PO(ModelPolicyState):
     """The agent: acts for a batch of envs, learns from full rollouts."""
 
     name = "m3po"
@@ -300,15 +300,6 @@ class M3PO:
         return loss, (cons / H).item(), (rew / H).item()
 
     # ---------------------------------------------------------------- state
-    def policy_state(self) -> dict[str, Any]:
-        """What an acting copy needs (``--overlap``): the model's weights and buffers, no optimiser, and the
-        schedules' progress."""
-        return {"model": self.model.state_dict(), "progress": self.progress}
-
-    def load_policy_state(self, state: dict[str, Any]) -> None:
-        self.model.load_state_dict(state["model"])
-        self.progress = float(state["progress"])
-
     def state_dict(self) -> dict[str, Any]:
         return {
             "model": self.model.state_dict(),

@@ -21,7 +21,7 @@ import torch
 from torch import nn
 
 from kgm3po.agents.actor_critic import ActorCritic, explained_variance, sample
-from kgm3po.agents.base import CLIPPED_PG_BOUNDS, AgentConfig
+from kgm3po.agents.base import CLIPPED_PG_BOUNDS, AgentConfig, ModelPolicyState
 from kgm3po.agents.common import gaussian_entropy, gaussian_log_prob
 from kgm3po.agents.returns import clipped_surrogate, gae
 from kgm3po.agents.rollout import Rollout, flatten, index, next_step
@@ -66,7 +66,7 @@ class PPOConfig(AgentConfig):
     }
 
 
-class PPO:
+class PPO(ModelPolicyState):
     """Clipped PPO for a batch of envs."""
 
     name = "ppo"
@@ -145,15 +145,6 @@ class PPO:
         out["explained_variance"] = explained_variance(returns, values)
         out["lr"] = self.optim.param_groups[0]["lr"]
         return out
-
-    def policy_state(self) -> dict[str, Any]:
-        """What an acting copy needs (``--overlap``): the model's weights and buffers, no optimiser, and the
-        schedules' progress."""
-        return {"model": self.model.state_dict(), "progress": self.progress}
-
-    def load_policy_state(self, state: dict[str, Any]) -> None:
-        self.model.load_state_dict(state["model"])
-        self.progress = float(state["progress"])
 
     def state_dict(self) -> dict[str, Any]:
         return {"model": self.model.state_dict(), "optim": self.optim.state_dict(), "config": asdict(self.cfg)}
