@@ -21,16 +21,19 @@ episode ends as in DreamerV3; acting filters the RSSM state per env from the sam
 
 Choices where the sources differ or are silent: the actor is a Normal with tanh mean and std in [0.1, 1]
 (DreamerV3's bounded normal) trained by backpropagation through the imagined dynamics (the 2023 configs'
-``actor_grad_cont: backprop``); learning rates and gradient clips from the 2023 configs (model 1e-4 clip
-1000, actor and critic 3e-5 clip 100); discount 1 − 1/333.
+``actor_grad_cont: backprop``); gradient clips from the 2023 configs (model 1000, actor and critic 100);
+discount 1 − 1/333.
 
 Presets (``size``): ``cpu`` (default; deter 256, hidden 128, 32 × 4 classes, decoder depth 8, 2-layer heads)
-with 8 × 32 replayed sequences and ``train_ratio`` 1 replayed step per env step, chosen by measured cost on 2
-cores (one update of 256 replayed steps ≈ 1.0–1.2 s of CPU with images, so a 500k-step run spends ≈ 35–40 min
-learning); the official sizes ``size1m`` (deter 512, hidden 64, 4 classes, depth 4) and ``size12m`` (deter
-2048, hidden 256, 16 classes, depth 16), with the official replay ``--set batch_size=16 --set seq_len=64 --set
-train_ratio=512``. Their measured cost: BENCHMARKS.md ("Baseline agents: cost"), from
-``benchmarks/bench_agent_cost.py``.
+with 8 × 32 replayed sequences, ``train_ratio`` 2 replayed steps per env step and learning rates 3e-4 for the
+world model, actor and critic. The ratio is what a 500k-step run can afford on 2 cores (one update of 256
+replayed steps ≈ 1.0–1.2 s of CPU with images: ≈ 3,900 updates, 65–80 min of learning); the rates are the ones
+that learned Pendulum within a CPU budget, where the official 1e-4 / 3e-5 / 3e-5 (made for a ratio of 512)
+left the actor where it started. The official sizes ``size1m`` (deter 512, hidden 64, 4 classes, depth 4) and
+``size12m`` (deter 2048, hidden 256, 16 classes, depth 16) go with the official replay and rates ``--set
+batch_size=16 --set seq_len=64 --set train_ratio=512 --set model_lr=1e-4 --set actor_lr=3e-5 --set
+critic_lr=3e-5``. Measured cost and the Pendulum runs: BENCHMARKS.md ("Baseline agents: cost", "DreamerV3"),
+from ``benchmarks/bench_agent_cost.py``.
 """
 
 from __future__ import annotations
@@ -129,15 +132,18 @@ class DreamerV3Config(AgentConfig):
     """Replayed sequences per update (official 16)."""
     seq_len: int = 32
     """Steps per replayed sequence (official 64)."""
-    train_ratio: float = 1.0
+    train_ratio: float = 2.0
     """Replayed steps per env step (official 512 for continuous control)."""
     learning_starts: int = 1024
     """Env steps of uniform-random actions before the first update; after a resume, steps to refill."""
     capacity: int = 100_000
     """Replay capacity in steps."""
-    model_lr: float = 1e-4
-    actor_lr: float = 3e-5
-    critic_lr: float = 3e-5
+    model_lr: float = 3e-4
+    """World-model learning rate (official 1e-4; the module docstring says why 3e-4)."""
+    actor_lr: float = 3e-4
+    """Actor learning rate (official 3e-5)."""
+    critic_lr: float = 3e-4
+    """Critic learning rate (official 3e-5)."""
     model_clip: float = 1000.0
     actor_clip: float = 100.0
     critic_clip: float = 100.0
