@@ -56,6 +56,22 @@ def _edge_free(
 
 
 @njit(cache=True)
+def id_counts(seg: np.ndarray) -> np.ndarray:
+    """``np.bincount(seg + 1)`` of an instance mask (ids >= -1, -1 background), without its checks and copy:
+    on a 64x64 view it cost ~13 us, as much as the point gathering."""
+    top = -1
+    for i in range(seg.shape[0]):
+        if seg[i] < -1:
+            raise ValueError("instance ids must be >= -1")
+        if seg[i] > top:
+            top = seg[i]
+    out = np.zeros(top + 2, np.int64)
+    for i in range(seg.shape[0]):
+        out[seg[i] + 1] += 1
+    return out
+
+
+@njit(cache=True)
 def gather_fresh(
     seg: np.ndarray,
     depth: np.ndarray,

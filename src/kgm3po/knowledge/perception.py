@@ -24,7 +24,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kgm3po.knowledge.boxes import Box, box_iou, fit_box
-from kgm3po.knowledge.kernels import BITS, OFFSET, gather_fresh, median_nn_by_owner, nn_distances, see_through
+from kgm3po.knowledge.kernels import (
+    BITS,
+    OFFSET,
+    gather_fresh,
+    id_counts,
+    median_nn_by_owner,
+    nn_distances,
+    see_through,
+)
 
 RAY_CACHE = 16
 """Intrinsics whose pixel rays ``PointFusion`` keeps (the wrist and four scan cameras need five)."""
@@ -208,7 +216,7 @@ class PointFusion:
         ``ids`` (None: every instance but the ignored ones), edge pixels dropped; ``large``: see ``observe``."""
         cfg = self.cfg
         seg = view.segmentation.ravel()
-        counts = np.bincount(seg.astype(np.intp) + 1)
+        counts = id_counts(seg)
         pixels = {i - 1: int(c) for i, c in enumerate(counts) if c and i > 0}
         wanted = {i for i, c in pixels.items() if c >= cfg.min_pixels and i not in self.ignore}
         if ids is not None:

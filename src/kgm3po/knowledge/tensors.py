@@ -65,20 +65,24 @@ class GraphTensors:
         if not slots:
             return
         nodes = [graph.nodes[i] for i in slots]
-        centre = np.array([n.box.centre for n in nodes])
-        extent = np.array([n.box.extent for n in nodes])
-        yaw = np.array([n.box.yaw for n in nodes])
+        n = len(nodes)
+        yaw = np.array([node.box.yaw for node in nodes])
         c, s = np.cos(yaw), np.sin(yaw)
-        rot = np.zeros((len(nodes), 3, 3))
-        rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
-        centre, extent, rot = perturb(centre, extent, rot, noise, rng)
-        block = np.concatenate([centre, extent, rot[:, :, 0], rot[:, :, 1]], axis=1)
-        self.nodes[slots, GEOMETRY] = block
-        f = self._flags
-        step = graph.step
-        self.nodes[slots, f] = [n.visible for n in nodes]
-        self.nodes[slots, f + 1] = [min(n.steps_since_seen(step) / self.seen_scale, 1.0) for n in nodes]
-        self.nodes[slots, f + 2] = [n.moved for n in nodes]
+        block = np.empty((n, GEOMETRY.stop - GEOMETRY.start))
+        block[:, CENTRE] = [node.box.centre for node in nodes]
+        block[:, EXTENT] = [node.box.extent for node in nodes]
+        if noise.clean:  # the rotation's first two columns, (c, s, 0) and (-s, c, 0), written directly
+            block[:, 6], block[:, 7], block[:, 8], block[:, 9], block[:, 10], block[:, 11] = c, s, 0.0, -s, c, 0.0
+        else:
+            rot = np.zeros((n, 3, 3))
+            rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
+            centre, extent, rot = perturb(block[:, CENTRE], block[:, EXTENT], rot, noise, rng)
+            block = np.concatenate([centre, extent, rot[:, :, 0], rot[:, :, 1]], axis=1)
+        rows = np.array(slots)
+        self.nodes[rows, GEOMETRY] = block
+        step, scale = graph.step, self.seen_scale
+        flags = [(node.visible, min(node.steps_since_seen(step) / scale, 1.0), node.moved) for node in nodes]
+        self.nodes[rows, self._flags : self._flags + 3] = flags
 
     def observation(self, graph: SceneGraph) -> dict[str, np.ndarray]:
         return {

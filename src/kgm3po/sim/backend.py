@@ -78,10 +78,10 @@ class MujocoBackend:
     def gripper_opening(self) -> float:
         """1 fully open ... 0 fully closed."""
         robot = self.scene.robot
-        q = float(np.mean(self.data.qpos[self.grip_qadr]))
-        return float(
-            np.clip((q - robot.gripper_closed_qpos) / (robot.gripper_open_qpos - robot.gripper_closed_qpos), 0.0, 1.0)
-        )
+        # plain float arithmetic: np.mean / np.clip on a scalar cost ~10 us, and this runs several times a step
+        q = float(self.data.qpos[self.grip_qadr].sum()) / len(self.grip_qadr)
+        x = (q - robot.gripper_closed_qpos) / (robot.gripper_open_qpos - robot.gripper_closed_qpos)
+        return min(max(x, 0.0), 1.0)
 
     def _contact_pairs(self) -> np.ndarray:
         """Geom pairs in contact, read once per physics state (evaluate() asks several times)."""
