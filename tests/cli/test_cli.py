@@ -132,15 +132,32 @@ def test_bench_env_with_the_graph_reports_its_share():
         (["reproduce", "po", "--agents", "dqn"], "unknown agent 'dqn'; valid agents: m3po, kg-m3po"),
         (["reproduce", "po", "--budget", "huge"], "valid budgets: smoke, cpu, paper"),
         (["report", "/nonexistent/runs", "--out", "x"], "/nonexistent/runs: no such run directory or folder"),
+        (["eval", "--run", "/nonexistent/run"], "/nonexistent/run: run directory not found"),
+        (["train", "--set", "planer=false"], "unknown kg-m3po setting 'planer'"),
         (["train", "--reward-weight", "colision=-0.1"], "unknown reward term(s) colision for pick-cube"),
         (["train", "--reward-weight", "collision=big"], "--reward-weight needs TERM=NUMBER"),
     ],
 )
-def test_bad_input_is_one_line_and_exit_code_2(args, needle):
-    proc = kgm3po(*args, check=False)
+def test_bad_input_is_one_line_and_exit_code_2(args, needle, capsys):
+    """In-process through ``main`` (a subprocess per case cost ~4 s of imports); the entry point itself is
+    checked by the test below."""
+    from kgm3po.cli.main import main
+
+    try:
+        code = main(list(args))
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], err
+
+
+def test_bad_input_through_the_installed_entry_point():
+    proc = kgm3po("train", "--set", "gamma=1.5", check=False)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and needle in lines[0], proc.stderr
+    assert len(lines) == 1 and "gamma = 1.5 is out of range" in lines[0], proc.stderr
 
 
 def test_a_failed_collector_is_one_line_and_exit_code_1(monkeypatch, capsys):

@@ -44,6 +44,12 @@ def test_dry_run_reports_state_and_core_hours(tmp_path: Path):
     assert run_state(tmp_path / "nowhere") == "missing"
 
 
+def _interruptible() -> None:
+    """In the child: Ctrl-C's default action. A suite started as a background job inherits SIGINT ignored, and
+    Python then installs no KeyboardInterrupt handler, so the interrupt below would be lost."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _reproduce(out: Path, *extra: str, kill_when=None) -> tuple[int, str, dict[int, str]]:
     """Run ``kgm3po reproduce``, watching its process tree; ``kill_when(out)`` true sends it SIGINT."""
     log = out.parent / f"reproduce-{time.monotonic_ns()}.txt"
@@ -52,6 +58,7 @@ def _reproduce(out: Path, *extra: str, kill_when=None) -> tuple[int, str, dict[i
             [sys.executable, "-m", "kgm3po.cli.main", "reproduce", *SMOKE, "--out", str(out), *extra],
             stdout=f,
             stderr=subprocess.STDOUT,
+            preexec_fn=_interruptible,
         )
         seen: dict[int, str] = {}
         deadline = time.time() + 600

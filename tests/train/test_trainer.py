@@ -125,15 +125,6 @@ def test_resume_after_sigkill_and_corrupted_checkpoint(tmp_path: Path):
     assert len(lines) == 1 and newest.name in lines[0], res.stderr
 
 
-def test_bad_train_input_is_one_line():
-    res = kgm3po("train", "--agent", "dqn", check=False)
-    assert res.returncode == 2 and "valid agents: m3po, kg-m3po" in res.stderr
-    res = kgm3po("train", "--set", "planer=false", "--steps", "16", *TINY, check=False)
-    assert res.returncode == 2 and "unknown kg-m3po setting" in res.stderr
-    res = kgm3po("eval", "--run", "/nonexistent/run", check=False)
-    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
-
-
 def test_multi_task_training_evaluates_every_task(tmp_path: Path):
     run = tmp_path / "mt"
     kgm3po(
