@@ -1,5 +1,5 @@
 """DreamerV3: warm-up, replay streams with reset steps, the world-model loss reaches the GNN and only it trains
-the encoder, per-env filtering, checkpoints, the task one-hot, config errors."""
+the encoder, per-env filtering, checkpoints, the task one-hot, both actor gradients, config errors."""
 
 from __future__ import annotations
 
@@ -140,3 +140,17 @@ def test_config_validation():
         agent_config("dreamerv3", {"size": "huge"})
     with pytest.raises(SettingError, match="seq_len = 1 is out of range"):
         agent_config("dreamerv3", {"seq_len": 1})
+
+
+@pytest.mark.parametrize("grad", ["backprop", "reinforce"])
+def test_either_actor_gradient_trains_the_actor(venv, grad: str):
+    agent = make_agent("dreamerv3", venv.single_observation_space, 7, 6, {**FAST, "actor_grad": grad})
+    assert agent.loss.actor_loss.use_reinforce == (grad == "reinforce")
+    stepper, rng = RolloutStepper(venv, seed=0), np.random.default_rng(0)
+    before = [p.detach().clone() for p in agent.actor.parameters()]
+    for _ in range(2):
+        m = agent.update(stepper.run(agent, 4, rng)[0])
+    assert m["updates"] >= 2 and np.isfinite(m["loss_actor"])
+    assert any(not torch.equal(a, p) for a, p in zip(before, agent.actor.parameters(), strict=True))
+    with pytest.raises(SettingError, match="actor_grad"):
+        agent_config("dreamerv3", {"actor_grad": "evolution"})

@@ -21,8 +21,8 @@ episode ends as in DreamerV3; acting filters the RSSM state per env from the sam
 
 Choices where the sources differ or are silent: the actor is a Normal with tanh mean and std in [0.1, 1]
 (DreamerV3's bounded normal) trained by backpropagation through the imagined dynamics (the 2023 configs'
-``actor_grad_cont: backprop``); gradient clips from the 2023 configs (model 1000, actor and critic 100);
-discount 1 − 1/333.
+``actor_grad_cont: backprop``; ``actor_grad=reinforce`` gives the score-function gradient instead); gradient
+clips from the 2023 configs (model 1000, actor and critic 100); discount 1 − 1/333.
 
 Presets (``size``): ``cpu`` (default; deter 256, hidden 128, 32 × 4 classes, decoder depth 8, 2-layer heads)
 with 8 × 32 replayed sequences, ``train_ratio`` 2 replayed steps per env step and learning rates 3e-4 for the
@@ -147,6 +147,9 @@ class DreamerV3Config(AgentConfig):
     model_clip: float = 1000.0
     actor_clip: float = 100.0
     critic_clip: float = 100.0
+    actor_grad: str = "backprop"
+    """The actor's gradient: ``backprop`` through the imagined dynamics (the 2023 configs' continuous default)
+    or ``reinforce`` (score function with the critic as baseline, the official discrete and later default)."""
     entropy_coef: float = 3e-4
     kl_dynamic: float = 1.0
     kl_representation: float = 0.1
@@ -180,7 +183,7 @@ class DreamerV3Config(AgentConfig):
         "slow_critic_tau": (0.0, 1.0),
         "replay_value_weight": (0.0, None),
     }
-    choices: ClassVar[dict[str, tuple[Any, ...]]] = {"size": tuple(SIZES)}
+    choices: ClassVar[dict[str, tuple[Any, ...]]] = {"size": tuple(SIZES), "actor_grad": ("backprop", "reinforce")}
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -343,7 +346,7 @@ class DreamerV3:
         model_loss.reco_symlog = [s for _, s in self.targets]
         actor_loss = DreamerV3ActorLoss(
             self.actor, self.critic, env, continuation_model=continuation, imagination_horizon=c.horizon,
-            use_reinforce=False, entropy_bonus=c.entropy_coef, return_normalization=True,
+            use_reinforce=c.actor_grad == "reinforce", entropy_bonus=c.entropy_coef, return_normalization=True,
         )  # fmt: skip
         actor_loss.make_value_estimator(ValueEstimators.TDLambda, gamma=c.gamma, lmbda=c.lmbda)
         value_loss = DreamerV3ValueLoss(
