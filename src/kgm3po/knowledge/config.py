@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from kgm3po.knowledge.amodal import AmodalConfig
+from kgm3po.knowledge.noise import noise_preset
 from kgm3po.knowledge.perception import PerceptionConfig
 from kgm3po.knowledge.relations import RelationConfig
 from kgm3po.settings import Bounds, override, validate
@@ -41,6 +42,7 @@ class KGConfig:
             raise ValueError(f"n_max must be >= 2 (the end-effector and one object), got {self.n_max}")
         if self.refresh_every < 1:
             raise ValueError(f"refresh_every must be >= 1, got {self.refresh_every}")
+        noise_preset(self.noise)  # an unknown preset fails where the config is made, not in an env worker
 
 
 def kg_config(value: KGConfig | dict[str, Any] | None) -> KGConfig:

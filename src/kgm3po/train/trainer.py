@@ -32,7 +32,6 @@ from kgm3po.agents import AGENTS, agent_config, agent_obs, make_agent
 from kgm3po.envs.registry import make_env
 from kgm3po.envs.resources import check_fits
 from kgm3po.knowledge.config import KGConfig, kg_config
-from kgm3po.knowledge.noise import noise_preset
 from kgm3po.settings import Bounds, validate
 from kgm3po.tasks import SPLITS, TASK_ORDER, task_class
 from kgm3po.tasks.curriculum import describe, preset_terms, without_pinned
@@ -156,7 +155,7 @@ class TrainConfig:
         if self.kg:
             if self.obs != "camera+kg":
                 raise ValueError(f"graph settings (kg.*) need obs camera+kg; {self.agent} trains on {self.obs}")
-            noise_preset(kg_config(self.kg).noise)  # here, not in an env worker or the collection actor
+            kg_config(self.kg)  # here, not in an env worker or the collection actor
         self.reward_weights = {**training_reward_weights(settings.gamma, self.tasks), **self.reward_weights}
         for task in self.tasks:
             terms = [t.name for t in task_class(task)().reward_terms()]
