@@ -138,16 +138,8 @@ def test_bench_env_with_the_graph_reports_its_share():
         (["train", "--reward-weight", "collision=big"], "--reward-weight needs TERM=NUMBER"),
     ],
 )
-def test_bad_input_is_one_line_and_exit_code_2(args, needle, capsys):
-    """In-process through ``main`` (a subprocess per case cost ~4 s of imports); the entry point itself is
-    checked by the test below."""
-    from kgm3po.cli.main import main
-
-    try:
-        code = main(list(args))
-    except SystemExit as exc:  # argparse's own errors
-        code = exc.code
-    err = capsys.readouterr().err
+def test_bad_input_is_one_line_and_exit_code_2(args, needle, cli):
+    code, err = cli(*args)
     assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], err

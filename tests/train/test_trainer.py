@@ -27,7 +27,7 @@ def kgm3po(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize("agent", ["kg-m3po", "m3po"])
-def test_train_then_eval(tmp_path: Path, agent: str, capsys: pytest.CaptureFixture):
+def test_train_then_eval(tmp_path: Path, agent: str, cli):
     run = tmp_path / agent
     out = kgm3po(
         "train",
@@ -62,23 +62,10 @@ def test_train_then_eval(tmp_path: Path, agent: str, capsys: pytest.CaptureFixtu
     shares = summary["time_shares"]  # env stepping, acting, planning, updates
     assert set(shares) == {"env", "act", "plan", "update"} and abs(sum(shares.values()) - 1) < 0.01
     assert shares["plan"] > 0 and json.loads((run / "summary.json").read_text())["time_shares"] == shares
-    code, err = refused(capsys, "train", "--agent", agent, "--steps", "32", "--out", str(run), *TINY)
+    code, err = cli("train", "--agent", agent, "--steps", "32", "--out", str(run), *TINY)
     assert code == 2 and "--resume" in err  # an existing run is never overwritten
     ev = json.loads(kgm3po("eval", "--run", str(run), "--episodes", "1", "--json").stdout)
     assert {"success_rate", "mean_return", "normalized_score"} <= set(ev) and 0 <= ev["normalized_score"] <= 1000
-
-
-def refused(capsys: pytest.CaptureFixture, *args: str) -> tuple[int, str]:
-    """(exit code, stderr) of ``kgm3po *args`` run in-process, for commands refused before any work starts (a
-    subprocess costs ~5 s of imports; the entry point's exit codes are checked in tests/cli)."""
-    from kgm3po.cli.main import main
-
-    capsys.readouterr()
-    try:
-        code = main(list(args))
-    except SystemExit as exc:
-        code = exc.code
-    return code, capsys.readouterr().err
 
 
 def kill_after_two_checkpoints(args: list[str], ckpts: Path) -> list[int]:
@@ -99,7 +86,7 @@ def kill_after_two_checkpoints(args: list[str], ckpts: Path) -> list[int]:
     return saved
 
 
-def test_resume_after_sigkill_and_corrupted_checkpoint(tmp_path: Path, capsys: pytest.CaptureFixture):
+def test_resume_after_sigkill_and_corrupted_checkpoint(tmp_path: Path, cli):
     run = tmp_path / "run"
     args = [
         "train",
@@ -123,7 +110,7 @@ def test_resume_after_sigkill_and_corrupted_checkpoint(tmp_path: Path, capsys: p
     # a kill mid-write can leave a partial temp file: resume must ignore it
     (ckpts / f".ckpt_{end}.pt.k1ll3d.tmp").write_bytes(b"partial")
     # resuming with another config is refused
-    code, err = refused(capsys, *[a if a != "kg-m3po" else "m3po" for a in args], "--resume")
+    code, err = cli(*[a if a != "kg-m3po" else "m3po" for a in args], "--resume")
     assert code == 2 and "agent" in err and len(err.strip().splitlines()) == 1
     kgm3po(*args, "--resume")
     summary = json.loads((run / "eval.json").read_text())

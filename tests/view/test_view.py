@@ -169,12 +169,6 @@ def test_view_replays_a_freshly_trained_run(tmp_path: Path):
         (["--episodes", "0"], "--episodes"),
     ],
 )
-def test_bad_view_input_is_one_line(args: list[str], message: str, capsys):
-    from kgm3po.cli.main import main
-
-    try:  # in-process: the entry point's exit code is checked in tests/cli
-        code = main(["view", *args])
-    except SystemExit as exc:
-        code = exc.code
-    err = capsys.readouterr().err
+def test_bad_view_input_is_one_line(args: list[str], message: str, cli):
+    code, err = cli("view", *args)
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err

@@ -72,7 +72,9 @@ class GraphTensors:
         block[:, CENTRE] = [node.box.centre for node in nodes]
         block[:, EXTENT] = [node.box.extent for node in nodes]
         if noise.clean:  # the rotation's first two columns, (c, s, 0) and (-s, c, 0), written directly
-            block[:, 6], block[:, 7], block[:, 8], block[:, 9], block[:, 10], block[:, 11] = c, s, 0.0, -s, c, 0.0
+            r = ROTATION.start
+            block[:, r], block[:, r + 1], block[:, r + 2] = c, s, 0.0
+            block[:, r + 3], block[:, r + 4], block[:, r + 5] = -s, c, 0.0
         else:
             rot = np.zeros((n, 3, 3))
             rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
