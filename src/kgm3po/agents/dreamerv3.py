@@ -20,9 +20,10 @@ multiplied by the node mask so padding costs nothing); the replay (torchrl ``Rep
 episode ends as in DreamerV3; acting filters the RSSM state per env from the same encoder.
 
 Choices where the sources differ or are silent: the actor is a Normal with tanh mean and std in [0.1, 1]
-(DreamerV3's bounded normal) trained by backpropagation through the imagined dynamics (the 2023 configs'
-``actor_grad_cont: backprop``; ``actor_grad=reinforce`` gives the score-function gradient instead); gradient
-clips from the 2023 configs (model 1000, actor and critic 100); discount 1 − 1/333.
+(DreamerV3's bounded normal) trained by the score-function gradient with the critic as baseline (the official
+code's choice since 2024; ``actor_grad=backprop`` gives the 2023 configs' backpropagation through the imagined
+dynamics, whose pick-cube actor collapsed to its std floor, BENCHMARKS.md "DreamerV3"); gradient clips from
+the 2023 configs (model 1000, actor and critic 100); discount 1 − 1/333.
 
 Presets (``size``): ``cpu`` (default; deter 256, hidden 128, 32 × 4 classes, decoder depth 8, 2-layer heads)
 with 8 × 32 replayed sequences, ``train_ratio`` 2 replayed steps per env step and learning rates 3e-4 for the
@@ -147,9 +148,10 @@ class DreamerV3Config(AgentConfig):
     model_clip: float = 1000.0
     actor_clip: float = 100.0
     critic_clip: float = 100.0
-    actor_grad: str = "backprop"
-    """The actor's gradient: ``backprop`` through the imagined dynamics (the 2023 configs' continuous default)
-    or ``reinforce`` (score function with the critic as baseline, the official discrete and later default)."""
+    actor_grad: str = "reinforce"
+    """The actor's gradient: ``reinforce`` (score function with the critic as baseline; the official code's
+    choice for every action space since its 2024 revision) or ``backprop`` through the imagined dynamics (the
+    2023 configs' continuous default, which turned the pick-cube actor deterministic within 40k env steps)."""
     entropy_coef: float = 3e-4
     kl_dynamic: float = 1.0
     kl_representation: float = 0.1
