@@ -496,7 +496,8 @@ def _cmd_train(args: argparse.Namespace) -> None:
         f"{summary['success_rate']:.2f}, normalised score {summary['normalized_score']:.0f} "
         f"({cfg.final_eval_episodes} episodes per task)"
     )
-    print(f"results in {run}: metrics.csv, eval.json, eval.mp4, tensorboard/, checkpoints/")
+    files = ["metrics.csv", "eval.json", "summary.json", *(["eval.mp4"] if (run / "eval.mp4").is_file() else [])]
+    print(f"results in {run}: {', '.join(files)}, tensorboard/, checkpoints/")
 
 
 def _cmd_eval(args: argparse.Namespace) -> None:
