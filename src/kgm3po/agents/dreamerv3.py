@@ -151,7 +151,7 @@ class DreamerV3Config(AgentConfig):
     actor_grad: str = "reinforce"
     """The actor's gradient: ``reinforce`` (score function with the critic as baseline; the official code's
     choice for every action space since its 2024 revision) or ``backprop`` through the imagined dynamics (the
-    2023 configs' continuous default, which turned the pick-cube actor deterministic within 40k env steps)."""
+    2023 configs' continuous default, whose pick-cube actor collapsed sooner: BENCHMARKS.md, "DreamerV3")."""
     entropy_coef: float = 3e-4
     kl_dynamic: float = 1.0
     kl_representation: float = 0.1
