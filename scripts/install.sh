@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One-command set-up: Mesa's EGL/OSMesa libraries for headless rendering and Chromium for the viewer's
-# browser test (Debian/Ubuntu, when missing), a virtual environment in .venv, and kgm3po with its test tools.
-# PyTorch is pinned to 2.13.0 (CPU).
+# browser test (Debian/Ubuntu, when missing), a virtual environment in .venv, the exact versions of
+# requirements.lock (PyTorch 2.13.0, CPU build; re-lock with scripts/lock.sh) and kgm3po with its test tools.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -22,7 +22,13 @@ fi
 
 [ -d .venv ] || "$PY" -m venv .venv
 . .venv/bin/activate
-python -m pip install -q --upgrade pip
-python -m pip install -q torch==2.13.0
-python -m pip install -q -e ".[dev]"
+# uv installs the lock's exact versions (hash-checked); PyTorch's CPU build comes from this machine's wheel
+# folder where there is one, else from PyTorch's CPU index
+UV_VERSION=$(sed -n 's/^uv==\([0-9.]*\).*/\1/p' requirements.lock)
+python -m pip install -q "uv==$UV_VERSION"
+TORCH_SOURCE=(--extra-index-url https://download.pytorch.org/whl/cpu)
+[ -d /opt/wheels ] && TORCH_SOURCE=(--find-links /opt/wheels)
+uv pip install -q --python .venv/bin/python --require-hashes "${TORCH_SOURCE[@]}" -r requirements.lock
+uv pip install -q --python .venv/bin/python --no-deps -e .
+python scripts/check_lock.py requirements.lock
 python -c "import kgm3po, mujoco; print('kgm3po', kgm3po.__version__, 'mujoco', mujoco.__version__)"
