@@ -18,7 +18,9 @@ def canonical(name: str) -> str:
 def main(lock: str) -> int:
     wanted = {canonical(m[1]): m[2] for line in Path(lock).read_text().splitlines() if (m := PIN.match(line))}
     have = {canonical(d.metadata["Name"]): d.version for d in metadata.distributions()}
-    bad = [f"{n}: locked {v}, installed {have.get(n, 'nothing')}" for n, v in sorted(wanted.items()) if have.get(n) != v]
+    bad = [
+        f"{n}: locked {v}, installed {have.get(n, 'nothing')}" for n, v in sorted(wanted.items()) if have.get(n) != v
+    ]
     for line in bad:
         print(f"lock mismatch: {line}", file=sys.stderr)
     if not bad:

@@ -18,6 +18,7 @@ from kgm3po.settings import parse_pairs, parse_value
 from kgm3po.sim.rendering import RENDER_MODES
 from kgm3po.sim.robots import ROBOTS
 from kgm3po.tasks import SPLITS, TASKS
+from kgm3po.tasks.curriculum import PRESETS as CURRICULUM_PRESETS
 from kgm3po.tasks.events import PRESETS as EVENT_PRESETS
 
 EXIT_USAGE = 2
@@ -231,9 +232,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--randomisation", type=_choice("randomisation preset", ["default", "none"]), default="default")
     tr.add_argument(
         "--curriculum",
-        type=_choice("curriculum preset", ["default", "none"]),
+        type=_choice("curriculum preset", list(CURRICULUM_PRESETS)),
         default="default",
-        help="training-env curriculum (default: tolerances and randomisation ramped over the first 300k steps)",
+        help="training-env curriculum (default: tolerances and randomisation ramped over the first 300k steps; "
+        "expert-starts: also half the resets at first, none from 300k, start at the scripted expert's state at a "
+        "drawn stage)",
     )
     tr.add_argument(
         "--set",

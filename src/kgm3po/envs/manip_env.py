@@ -16,10 +16,11 @@ from kgm3po.sim.rendering import RENDER_MODES
 from kgm3po.sim.robots import ROBOTS
 from kgm3po.sim.scene import SCAN_CAMERAS, WRIST_CAMERA, CameraConfig, SceneBuilder, SimConfig
 from kgm3po.tasks import TASK_ORDER, TaskConfig, task_class
-from kgm3po.tasks.curriculum import CurriculumManager, CurriculumTargets, CurriculumTerm, without_pinned
+from kgm3po.tasks.curriculum import CurriculumManager, CurriculumTargets, CurriculumTerm, ExpertStarts, without_pinned
 from kgm3po.tasks.curriculum import preset_terms as curriculum_presets
 from kgm3po.tasks.events import EventManager, EventTerm
 from kgm3po.tasks.rewards import RewardContext, RewardManager
+from kgm3po.tasks.stages import stage_index
 
 OBS_MODES = ("camera", "state", "camera+kg")
 MAX_ARM_DOF = 7
@@ -102,7 +103,11 @@ class ManipulationEnv(gym.Env):
         )
         cterms = curriculum_presets(curriculum) if isinstance(curriculum, str) else list(curriculum)
         cterms = without_pinned(cterms, tuple(reward_weights or {}))
-        self.curriculum = CurriculumManager(cterms, CurriculumTargets(self.task, self.rewards, self.events))
+        self.expert_starts = ExpertStarts()
+        """Share of resets that hand over at an expert's state (0 unless a curriculum term sets it)."""
+        self.curriculum = CurriculumManager(
+            cterms, CurriculumTargets(self.task, self.rewards, self.events, self.expert_starts)
+        )
         self.randomisation = randomisation if isinstance(randomisation, str) else "custom"
         self.horizon = self.task.horizon
         self._wrist = scene.model.camera(WRIST_CAMERA).id
@@ -135,18 +140,47 @@ class ManipulationEnv(gym.Env):
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
+        self._reset_scene(seeded=seed is not None)
+        share = self.expert_starts.share
+        if share > 0.0 and self.np_random.random() < share and not self._expert_start():
+            self._reset_scene(seeded=False)  # the expert failed before the drawn stage: the task's own reset
+        self._steps = 0
+        self._goal_vec = embed(self.task.goal).astype(np.float32)
+        self._eval = self._evaluate()
+        return self._observation(reset=True), self._info({})
+
+    def _reset_scene(self, seeded: bool) -> None:
+        """The task's reset: robot home, layout, randomisation, and the scans of a task that changes after them."""
         self.sim.reset(self.sim.scene.home_qpos)
         self.task.reset(self.sim, self.np_random)
-        self.events.reset(self.np_random, seeded=seed is not None)  # after the task's layout; runs mj_forward
+        self.events.reset(self.np_random, seeded=seeded)  # after the task's layout; runs mj_forward
         self.sim.controller.reset(self.sim.data)
         if self.task.changes_after_scan:
             if self.kg is not None:
                 self.kg.prescan()  # the scan views see the scene before the task changes it
             self.task.after_scan(self.sim)
-        self._steps = 0
-        self._goal_vec = embed(self.task.goal).astype(np.float32)
-        self._eval = self.task.evaluate(self.sim)
-        return self._observation(reset=True), self._info({})
+
+    def _expert_start(self) -> bool:
+        """Play the scripted expert from the reset until it first reaches a stage drawn uniformly among all but
+        the last (physics only: no rendering, no randomisation events); False if it failed, succeeded or ran
+        out of steps first. The episode then starts there with its full horizon."""
+        stages = self.task.stages
+        goal = int(self.np_random.integers(1, len(stages)))
+        expert = self.task.expert()
+        for _ in range(self.expert_starts.max_steps_factor * self.horizon):
+            q = self.task.evaluate(self.sim)
+            if q["failure"] or q["success"]:
+                return False
+            if stage_index(stages, q) >= goal:
+                return True
+            self.sim.step(np.clip(expert.act(self.sim, self.task), -1.0, 1.0))
+        return False
+
+    def _evaluate(self) -> dict[str, float]:
+        """The task's quantities plus ``stage``, the ``stage_index`` of this state."""
+        q = self.task.evaluate(self.sim)
+        q["stage"] = float(stage_index(self.task.stages, q))
+        return q
 
     def step(self, action):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -160,7 +194,7 @@ class ManipulationEnv(gym.Env):
         self.events.step(self._steps)
         self.sim.step(a)
         self._steps += 1
-        self._eval = self.task.evaluate(self.sim)
+        self._eval = self._evaluate()
         ctx = RewardContext(prev=prev, cur=self._eval, action=a, q_prev=q_prev, q_cur=self.sim.arm_qpos())
         reward, terms = self.rewards.compute(ctx)
         terminated = bool(self._eval["success"] or self._eval["failure"])

@@ -73,6 +73,8 @@ class EpisodeStats:
     returns: list[float]
     successes: list[bool]
     lengths: list[int]
+    stages: list[int]
+    """The furthest ``stage_index`` each episode reached (``kgm3po.tasks.stages``)."""
 
 
 def play(
@@ -88,7 +90,7 @@ def play(
     env after the reset and after every step; ``frames`` collects ``env.render()`` before every step of
     the first episode; ``bar`` (tqdm) shows the running success. A policy with a ``reset()`` method (a
     planner keeping its previous plan) is told of every new episode."""
-    stats = EpisodeStats([], [], [])
+    stats = EpisodeStats([], [], [], [])
     policy_reset = getattr(act, "reset", None)
     for k, seed in enumerate(seeds):
         obs, info = env.reset(seed=seed)
@@ -97,6 +99,7 @@ def play(
             policy_reset()
         if on_step:
             on_step(env, Transition(k, 0, obs, None, 0.0, info))
+        furthest = int(info["privileged"]["stage"])
         total, steps, info = 0.0, 0, {"success": False}
         while True:
             if frames is not None and k == 0:
@@ -105,6 +108,7 @@ def play(
             obs, r, term, trunc, info = env.step(action)
             total += float(r)
             steps += 1
+            furthest = max(furthest, int(info["privileged"]["stage"]))
             if on_step:
                 on_step(env, Transition(k, steps, obs, action, float(r), info, bool(term or trunc)))
             if term or trunc:
@@ -112,6 +116,7 @@ def play(
         stats.returns.append(total)
         stats.successes.append(bool(info.get("success", False)))
         stats.lengths.append(steps)
+        stats.stages.append(furthest)
         if bar is not None:
             bar.update(1)
             bar.set_postfix(success=f"{np.mean(stats.successes):.2f}", refresh=False)

@@ -22,6 +22,7 @@ from kgm3po.tasks.events import EventTerm, preset_terms
 from kgm3po.tasks.layout import LayoutRegion
 from kgm3po.tasks.rewards import RewardTerm
 from kgm3po.tasks.skills import Skill
+from kgm3po.tasks.stages import Stage
 
 SPLITS = ("train", "novel")
 AFFORDANCES = ("graspable", "openable", "movable", "container")
@@ -119,6 +120,9 @@ class Task(ABC):
     changes_after_scan: ClassVar[bool] = False
     """True when ``after_scan`` changes the scene between the reset's scan views and the first observation."""
     goal_templates: ClassVar[tuple[str, ...]]
+    stages: ClassVar[tuple[Stage, ...]]
+    """The task's milestones in order, tested on ``evaluate()``'s quantities; the last is success
+    (``kgm3po.tasks.stages``)."""
     config_cls: ClassVar[type[TaskConfig]] = TaskConfig
     home_tcp_pos: ClassVar[tuple[float, float, float]] = (0.45, 0.0, 0.22)
     home_tcp_quat: ClassVar[np.ndarray] = DOWN_QUAT

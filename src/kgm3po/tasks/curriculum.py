@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-PRESETS = ("none", "default")
+PRESETS = ("none", "default", "expert-starts")
 
 
 def linear(step: int, start: float, end: float, steps: int, begin: int = 0) -> float:
@@ -23,12 +23,23 @@ def linear(step: int, start: float, end: float, steps: int, begin: int = 0) -> f
 
 
 @dataclass
+class ExpertStarts:
+    """The reset curriculum's setting in an env: the share of resets that start where the scripted expert
+    reached a drawn stage (``ManipulationEnv._expert_start``)."""
+
+    share: float = 0.0
+    max_steps_factor: int = 2
+    """The expert gets at most this many horizons to reach the drawn stage."""
+
+
+@dataclass
 class CurriculumTargets:
     """What curriculum terms may change."""
 
     task: Any
     rewards: Any
     events: Any
+    resets: ExpertStarts = field(default_factory=ExpertStarts)
 
 
 def task_param(t: CurriculumTargets, step: int, p: Mapping[str, Any]) -> float:
@@ -50,6 +61,13 @@ def reward_weight(t: CurriculumTargets, step: int, p: Mapping[str, Any]) -> floa
     value = linear(step, p["start"], p["end"], p["steps"], p.get("begin", 0))
     t.rewards.set_weight(p["term"], value)
     return value
+
+
+def expert_start_share(t: CurriculumTargets, step: int, p: Mapping[str, Any]) -> float:
+    """Move the share of resets that start from an expert's state along a linear schedule (to 0, so the
+    end of training and every evaluation start from the task's own resets)."""
+    t.resets.share = linear(step, p["start"], p["end"], p["steps"], p.get("begin", 0))
+    return t.resets.share
 
 
 CurriculumFn = Callable[[CurriculumTargets, int, Mapping[str, Any]], float]
@@ -91,10 +109,17 @@ def default_terms() -> list[CurriculumTerm]:
     ]
 
 
+EXPERT_STARTS = CurriculumTerm("expert_starts", expert_start_share, {"start": 0.5, "end": 0.0, "steps": 300_000})
+"""Half the training resets start from the expert's state at a drawn stage at first, none from 300k env steps
+on (the ``expert-starts`` preset: ``default`` plus this term)."""
+
+
 def preset_terms(preset: str) -> list[CurriculumTerm]:
     if preset not in PRESETS:
         raise ValueError(f"unknown curriculum preset {preset!r}; valid presets: {', '.join(PRESETS)}")
-    return [] if preset == "none" else default_terms()
+    if preset == "none":
+        return []
+    return default_terms() + ([EXPERT_STARTS] if preset == "expert-starts" else [])
 
 
 def without_pinned(terms: list[CurriculumTerm], pinned: Collection[str]) -> list[CurriculumTerm]:

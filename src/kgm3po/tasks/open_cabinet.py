@@ -27,6 +27,7 @@ from kgm3po.tasks.events import EventTerm, joint_damping, preset_terms
 from kgm3po.tasks.objects import CabinetSpec, add_cabinet, set_fixture_pose
 from kgm3po.tasks.rewards import RewardTerm, default_terms
 from kgm3po.tasks.skills import CLOSED, Offset, body_yaw, grasp
+from kgm3po.tasks.stages import Stage, flag, near
 
 
 @dataclass
@@ -56,6 +57,12 @@ class OpenCabinet(Task):
     }
     env_name = "OpenCabinet"
     horizon = 24
+    stages = (
+        Stage("reach", near("tcp_to_handle")),
+        Stage("grasp", flag("grasped")),
+        Stage("moving", lambda q: q["open_progress"] >= 0.1),
+        Stage("open", flag("success")),
+    )
     goal_templates = ("open the drawer", "pull the cabinet drawer open", "open the {colour} cabinet's drawer")
     config_cls = OpenCabinetConfig
     config: OpenCabinetConfig

@@ -22,6 +22,7 @@ from kgm3po.tasks.cubes import CubeTask
 from kgm3po.tasks.layout import LayoutRegion
 from kgm3po.tasks.rewards import RewardTerm, default_terms
 from kgm3po.tasks.skills import CLOSED, Offset, body_yaw, grasp
+from kgm3po.tasks.stages import PICK
 
 
 class PickCube(CubeTask):
@@ -30,6 +31,7 @@ class PickCube(CubeTask):
     task_index = 0
     env_name = "PickCube"
     horizon = 24
+    stages = PICK
     goal_templates = ("pick up the {colour} cube", "lift the {colour} cube", "grasp the {colour} cube and raise it")
 
     def default_reward_terms(self) -> list[RewardTerm]:

@@ -27,6 +27,7 @@ from kgm3po.tasks.layout import LayoutRegion
 from kgm3po.tasks.objects import BinSpec, add_bin, set_fixture_pose
 from kgm3po.tasks.rewards import RewardTerm, default_terms
 from kgm3po.tasks.skills import CLOSED, Offset, body_yaw, grasp, place
+from kgm3po.tasks.stages import PLACE
 
 
 @dataclass
@@ -61,7 +62,8 @@ class BinMixin:
         return self.bin_centre(sim) + np.array([0.0, 0.0, self.bin_spec.wall_height + cube_half + above])
 
     def place_quantities(self, sim: MujocoBackend, q: dict[str, float]) -> dict[str, float]:
-        """Add the place stage to a cube task's quantities ``q``: ``over_bin`` (held above the footprint),
+        """Add the place stage to a cube task's quantities ``q``: ``above_bin`` (the target's centre over the
+        footprint, held or not), ``over_bin`` (held above the footprint),
         ``in_bin`` (inside, below rim + tolerance, released), ``target_to_bin`` and its staged potential
         ``place_potential`` (reach the cube, then bring it to the drop point)."""
         half, grasped = self.config.half, bool(q["grasped"])
@@ -69,6 +71,7 @@ class BinMixin:
         drop = self.drop_point(sim, half)
         over = bool(np.all(np.abs(pos[:2] - drop[:2]) <= self.bin_spec.inner_half))
         low = pos[2] - half <= self.bin_spec.wall_height + self.config.rim_tolerance
+        q["above_bin"] = float(over)
         q["over_bin"] = float(over and grasped)
         q["in_bin"] = float(over and low and not grasped)
         q["target_to_bin"] = float(np.linalg.norm(pos - drop))
@@ -83,6 +86,7 @@ class PickPlace(BinMixin, CubeTask):
     env_name = "PickPlace"
     horizon = 24
     num_cubes = 2
+    stages = PLACE
     goal_templates = (
         "put the {colour} cube in the bin",
         "place the {colour} cube into the square bin",

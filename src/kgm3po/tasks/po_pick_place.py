@@ -30,6 +30,7 @@ from kgm3po.tasks.objects import CoverSpec, add_cover
 from kgm3po.tasks.pick_place import BinMixin, PickPlaceConfig
 from kgm3po.tasks.rewards import RewardTerm, default_terms
 from kgm3po.tasks.skills import CLOSED, OPEN, Hold, MoveTo, Offset, body_yaw, grasp, place
+from kgm3po.tasks.stages import PLACE, UNCOVER, after
 
 
 @dataclass
@@ -49,6 +50,7 @@ class POPickPlace(BinMixin, CubeTask):
     horizon = 48
     partially_observable = True
     num_cubes = 2
+    stages = (*UNCOVER, *after("cleared", PLACE))
     config_cls = POPickPlaceConfig
     config: POPickPlaceConfig
     goal_templates = (

@@ -34,6 +34,7 @@ from kgm3po.tasks.layout import LayoutRegion
 from kgm3po.tasks.objects import CoverSpec, add_cover
 from kgm3po.tasks.rewards import RewardTerm, default_terms
 from kgm3po.tasks.skills import CLOSED, OPEN, Hold, MoveTo, Offset, body_yaw, grasp
+from kgm3po.tasks.stages import PICK, UNCOVER, after
 
 COVERS = 3
 PARKED_Z = -0.3
@@ -58,6 +59,7 @@ class ShellPick(CubeTask):
     partially_observable = True
     changes_after_scan = True
     num_cubes = COVERS
+    stages = (*UNCOVER, *after("cleared", PICK))
     config_cls = ShellPickConfig
     config: ShellPickConfig
     goal_templates = (

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import platform
-import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.ticker import FuncFormatter
 
+from kgm3po.provenance import code_version, provenance
 from kgm3po.train.run_dir import load_config, read_json
 from kgm3po.train.run_log import read_metrics
 
@@ -105,25 +105,12 @@ def run_record(run: Path, threshold: float = 600.0) -> dict[str, Any]:
         "steps_per_s": final.get("steps_per_s"),
         "time_shares": final.get("time_shares"),
         "tasks": per_task,
-        "commit": _commit(),
+        "stages": {task: row.get("stages") for task, row in final.get("tasks", {}).items()},
+        "commit": code_version()["commit"],
         "machine": f"{platform.machine()}, {cores} cores, {platform.processor() or platform.system()}",
+        "provenance": provenance(),
     }
 
 
 def _mean(xs: list[float]) -> float | None:
     return sum(xs) / len(xs) if xs else None
-
-
-def _commit() -> str:
-    """The git commit of this source tree, or ``unknown`` outside a checkout."""
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            cwd=Path(__file__).parent,
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"

@@ -13,6 +13,7 @@ from kgm3po.envs.registry import env_id, make_env
 from kgm3po.eval.calibration import normalized_score
 from kgm3po.eval.rollouts import play
 from kgm3po.models import obs_to_torch
+from kgm3po.tasks.stages import stage_shares
 
 EVAL_SEED = 100_000
 """Evaluation episodes use seeds EVAL_SEED + i, disjoint from training's."""
@@ -51,7 +52,8 @@ def evaluate_agent(
     video: Path | None = None,
     env: Any = None,
 ) -> dict[str, Any]:
-    """Run ``episodes`` episodes with the deterministic policy; optionally record the first as an MP4."""
+    """Run ``episodes`` episodes with the deterministic policy; optionally record the first as an MP4. Besides
+    success, return and score, ``stages`` gives the share of episodes that reached each of the task's stages."""
     own = env is None
     env = env or make_env(task, robot, obs_mode=obs_mode, **(env_kwargs or {}))
     frames: list[np.ndarray] | None = [] if video is not None else None
@@ -67,11 +69,9 @@ def evaluate_agent(
         tmp = video.with_name(video.stem + ".tmp.mp4")
         imageio.mimwrite(tmp, frames, fps=env.metadata["render_fps"], macro_block_size=1)
         tmp.replace(video)
-    if own:
-        env.close()
     eid = env_id(task, robot)
     mean_return = float(np.mean(returns))
-    return {
+    out = {
         "env_id": eid,
         "episodes": episodes,
         "success_rate": float(np.mean(successes)),
@@ -79,4 +79,8 @@ def evaluate_agent(
         "std_return": float(np.std(returns)),
         "mean_length": float(np.mean(lengths)),
         "normalized_score": float(normalized_score(eid, mean_return)),
+        "stages": stage_shares(env.task.stages, stats.stages),
     }
+    if own:
+        env.close()
+    return out

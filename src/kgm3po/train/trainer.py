@@ -32,6 +32,7 @@ from kgm3po.agents import AGENTS, agent_config, agent_obs, make_agent
 from kgm3po.envs.registry import make_env
 from kgm3po.envs.resources import check_fits
 from kgm3po.knowledge.config import KGConfig, kg_config
+from kgm3po.provenance import provenance
 from kgm3po.settings import Bounds, validate
 from kgm3po.tasks import SPLITS, TASK_ORDER, task_class
 from kgm3po.tasks.curriculum import describe, preset_terms, without_pinned
@@ -263,7 +264,7 @@ def train(cfg: TrainConfig, out: Path | None = None, resume: bool = False, progr
             raise ValueError(f"{out} already holds a run; pass --resume to continue it, or choose another --out")
         run_dir = make_run_dir(out, f"{cfg.agent}-{cfg.task}-{cfg.robot}")
         save_config(run_dir, asdict(cfg))
-    write_json(run_dir / SETTINGS_NAME, cfg.settings_tree())
+    write_json(run_dir / SETTINGS_NAME, {**cfg.settings_tree(), "provenance": provenance()})
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     return _loop(cfg, run_dir, rng, resume, progress)
@@ -446,6 +447,7 @@ def _evaluate(agent, cfg: TrainConfig, log: RunLogger, step: int, episodes: int,
         results[task] = res
         log.eval_row(step, res["mean_return"], res["success_rate"], res["normalized_score"], cfg.seed, task=task)
         log.scalars(step, {"success": res["success_rate"], "normalized_score": res["normalized_score"]}, f"eval/{task}")
+        log.scalars(step, res["stages"], f"eval/{task}/stage")
     return results
 
 

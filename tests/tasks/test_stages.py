@@ -1,0 +1,71 @@
+"""Task stages: along scripted-expert episodes the stage never goes back and ends at the last (success); the
+expert-start curriculum hands over at a drawn stage; evaluations report the share of episodes per stage."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from kgm3po.envs import make_env
+from kgm3po.eval.rollouts import play
+from kgm3po.tasks import TASK_ORDER
+from kgm3po.tasks.curriculum import preset_terms
+from kgm3po.tasks.stages import stage_shares
+
+SEEDS = range(6)
+
+
+@pytest.mark.parametrize("task", TASK_ORDER)
+def test_expert_stages_never_go_back_and_end_at_success(task: str):
+    env = make_env(task, "franka", obs_mode="state")
+    last = len(env.task.stages)
+    solved = 0
+    for seed in SEEDS:
+        _, info = env.reset(seed=seed)
+        expert = env.task.expert()
+        stages = [info["privileged"]["stage"]]
+        done = False
+        while not done:
+            _, _, term, trunc, info = env.step(expert.act(env.sim, env.task))
+            stages.append(info["privileged"]["stage"])
+            done = term or trunc
+        if not info["success"]:
+            continue
+        solved += 1
+        assert all(b >= a for a, b in itertools.pairwise(stages)), (seed, stages)
+        assert stages[0] == 0 and stages[-1] == last, (seed, stages)
+        assert set(range(last + 1)) <= set(stages), (seed, stages)  # every stage on the way, none skipped
+    assert solved >= len(SEEDS) - 1
+
+
+@pytest.mark.parametrize("task", ["pick-place", "shell-pick"])
+def test_expert_starts_hand_over_before_the_last_stage(task: str):
+    env = make_env(task, "franka", obs_mode="state")
+    env.expert_starts.share = 1.0
+    start = [int(env.reset(seed=s)[1]["privileged"]["stage"]) for s in range(8)]
+    assert all(s < len(env.task.stages) for s in start) and np.mean([s >= 1 for s in start]) >= 0.75, start
+    assert len(set(start)) >= 2  # the stage is drawn
+
+
+def test_without_expert_starts_resets_are_unchanged():
+    plain, curriculum = (
+        make_env("pick-place", "franka", obs_mode="state", curriculum=c) for c in ("none", "expert-starts")
+    )
+    curriculum.set_progress(10_000_000)  # annealed to 0
+    assert curriculum.expert_starts.share == 0.0
+    for seed in (0, 1):
+        a, b = plain.reset(seed=seed)[0], curriculum.reset(seed=seed)[0]
+        np.testing.assert_array_equal(a["state"], b["state"])
+    curriculum.set_progress(0)
+    assert curriculum.expert_starts.share == pytest.approx(0.5)
+    assert "expert_starts" in {t.name for t in preset_terms("expert-starts")}
+
+
+def test_evaluation_stage_shares():
+    env = make_env("pick-cube", "franka", obs_mode="state")
+    expert = env.task.expert()
+    stats = play(env, lambda obs: expert.act(env.sim, env.task), [0, 1], on_reset=expert.reset)
+    assert stats.stages == [3, 3]
+    assert stage_shares(env.task.stages, [3, 1, 0, 2]) == {"reach": 0.75, "grasp": 0.5, "lift": 0.25}
