@@ -5,12 +5,16 @@
 ``kgm3po calibrate`` measures both with ``run_episodes`` (uniform-random policy and scripted expert,
 100 episodes each by default, the env's default randomisation) and writes a versioned JSON file; the
 copy shipped in the package (``kgm3po/data/calibration.json``) is what ``load_calibration`` reads unless
-given another path. Bump ``ENV_VERSION`` of an env when its reward or dynamics change, and recalibrate.
+given another path. Bump ``ENV_VERSION`` of an env when its reward or dynamics change, and recalibrate. Each
+env row records the MuJoCo version and the commit that measured it (a partial run merges rows of several),
+and ``load_calibration`` warns once when the installed MuJoCo is another: contact numerics change between
+releases, and with them R_rand and R_exp (docs/install.md).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
 import tempfile
 import time
@@ -23,12 +27,14 @@ from typing import Any
 import numpy as np
 
 from kgm3po.envs.registry import env_id
+from kgm3po.provenance import code_version, package_version
 from kgm3po.eval.rollouts import run_episodes
 from kgm3po.sim.robots import ROBOTS
 from kgm3po.tasks import TASKS
 
 FORMAT_VERSION = 1
 SCORE_SCALE = 1000.0
+_warned: set[str] = set()
 
 
 def shipped_path() -> Path:
@@ -39,6 +45,7 @@ def _measure(args: tuple[str, str, int, int]) -> tuple[str, dict[str, Any]]:
     task, robot, episodes, seed = args
     rand = run_episodes(task, robot, "random", episodes, seed=seed)
     expert = run_episodes(task, robot, "expert", episodes, seed=seed)
+    code = code_version()
     return env_id(task, robot), {
         "R_rand": rand.mean_return,
         "R_exp": expert.mean_return,
@@ -48,6 +55,8 @@ def _measure(args: tuple[str, str, int, int]) -> tuple[str, dict[str, Any]]:
         "success_exp": expert.success_rate,
         "episodes": episodes,
         "seed": seed,
+        "mujoco": package_version("mujoco"),
+        "commit": code["commit"] + ("+dirty" if code["dirty"] else ""),
     }
 
 
@@ -73,6 +82,8 @@ def calibrate(
         "format_version": FORMAT_VERSION,
         "created": time.strftime("%Y-%m-%d"),
         "wall_s": round(time.perf_counter() - t0, 1),
+        "mujoco": package_version("mujoco"),
+        "commit": code_version()["commit"],
         "protocol": f"{episodes} episodes per policy, randomisation 'default', seeds {seed}..{seed + episodes - 1}"
         " (each env row records its own episodes and seed)",
         "envs": dict(sorted(envs.items())),
@@ -107,7 +118,21 @@ def _load(path: str) -> dict[str, dict[str, float]]:
     data = json.loads(Path(path).read_text())
     if data.get("format_version") != FORMAT_VERSION:
         raise ValueError(f"{path}: calibration format {data.get('format_version')!r}, expected {FORMAT_VERSION}")
+    _warn_if_other_mujoco(path, data["envs"])
     return data["envs"]
+
+
+def _warn_if_other_mujoco(path: str, envs: dict[str, dict[str, Any]]) -> None:
+    """One line, once per file, when rows were measured with a MuJoCo other than the installed one."""
+    installed = package_version("mujoco")
+    made = sorted({str(row.get("mujoco", "an unrecorded version")) for row in envs.values()})
+    if made == [installed] or path in _warned:
+        return
+    _warned.add(path)
+    logging.getLogger("kgm3po").warning(
+        f"kgm3po: calibration {Path(path).name} was measured with MuJoCo {' and '.join(made)}, installed is "
+        f"{installed}: normalised scores may shift (recalibrate with `kgm3po calibrate`)"
+    )
 
 
 def load_calibration(path: str | Path | None = None) -> dict[str, dict[str, float]]:
