@@ -59,6 +59,10 @@ def test_train_then_eval(tmp_path: Path, agent: str, cli):
     assert [r["step"] for r in rows] == ["16", "32"] and set(rows[0]) >= {"step", "return", "success", "seed"}
     summary = json.loads((run / "eval.json").read_text())
     assert summary["step"] == 32 and summary["tasks"]["pick-cube"]["episodes"] == 2
+    assert list(summary["tasks"]["pick-cube"]["stages"]) == ["reach", "grasp", "lift"]  # share per stage
+    record = json.loads((run / "summary.json").read_text())
+    assert record["stages"]["pick-cube"] == summary["tasks"]["pick-cube"]["stages"]
+    assert record["provenance"]["packages"]["mujoco"] == tree["provenance"]["packages"]["mujoco"]
     shares = summary["time_shares"]  # env stepping, acting, planning, updates
     assert set(shares) == {"env", "act", "plan", "update"} and abs(sum(shares.values()) - 1) < 0.01
     assert shares["plan"] > 0 and json.loads((run / "summary.json").read_text())["time_shares"] == shares
