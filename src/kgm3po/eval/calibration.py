@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 
 from kgm3po.envs.registry import env_id
-from kgm3po.provenance import code_version, package_version
 from kgm3po.eval.rollouts import run_episodes
+from kgm3po.provenance import code_version, package_version
 from kgm3po.sim.robots import ROBOTS
 from kgm3po.tasks import TASKS
 
