@@ -103,6 +103,7 @@ def test_reward_terms_in_info_sum_to_reward(camera_env):
         "potential",
         "proximity",
         "holding",
+        "staged",
         "events",
         "action",
         "joint_motion",

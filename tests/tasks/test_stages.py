@@ -1,5 +1,6 @@
-"""Task stages: along scripted-expert episodes the stage never goes back and ends at the last (success); the
-expert-start curriculum hands over at a drawn stage; evaluations report the share of episodes per stage."""
+"""Task stages: along scripted-expert episodes the stage never goes back, passes every stage and ends at the last
+(success), and the staged potential rises at each stage change (the task's own potential stays flat at a grasp);
+the expert-start curriculum hands over at a drawn stage; evaluations report the share of episodes per stage."""
 
 from __future__ import annotations
 
@@ -25,11 +26,12 @@ def test_expert_stages_never_go_back_and_end_at_success(task: str):
     for seed in SEEDS:
         _, info = env.reset(seed=seed)
         expert = env.task.expert()
-        stages = [info["privileged"]["stage"]]
+        stages, staged = [info["privileged"]["stage"]], [info["privileged"]["staged_potential"]]
         done = False
         while not done:
             _, _, term, trunc, info = env.step(expert.act(env.sim, env.task))
             stages.append(info["privileged"]["stage"])
+            staged.append(info["privileged"]["staged_potential"])
             done = term or trunc
         if not info["success"]:
             continue
@@ -37,6 +39,8 @@ def test_expert_stages_never_go_back_and_end_at_success(task: str):
         assert all(b >= a for a, b in itertools.pairwise(stages)), (seed, stages)
         assert stages[0] == 0 and stages[-1] == last, (seed, stages)
         assert set(range(last + 1)) <= set(stages), (seed, stages)  # every stage on the way, none skipped
+        rises = [b > a for a, b, k, k2 in zip(staged, staged[1:], stages, stages[1:], strict=False) if k2 > k]
+        assert all(rises), (seed, staged)  # the staged potential rises at every stage change
     assert solved >= len(SEEDS) - 1
 
 

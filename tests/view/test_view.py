@@ -88,6 +88,7 @@ def test_the_recording_holds_every_step_the_graph_and_the_images(po_pick: Path):
         assert None in _rows(po_pick, f"/scan/{cam}")  # the four scan views, static
     rewards = _rows(po_pick, "/reward/total")
     assert sorted(rewards) == steps[1:] and _rows(po_pick, "/action/grip") and _rows(po_pick, "/status/success")
+    assert _rows(po_pick, "/status/stage") and _rows(po_pick, "/status/stage_name")
 
 
 def test_every_episode_is_its_own_recording(tmp_path: Path):

@@ -20,7 +20,7 @@ from kgm3po.tasks.curriculum import CurriculumManager, CurriculumTargets, Curric
 from kgm3po.tasks.curriculum import preset_terms as curriculum_presets
 from kgm3po.tasks.events import EventManager, EventTerm
 from kgm3po.tasks.rewards import RewardContext, RewardManager
-from kgm3po.tasks.stages import stage_index
+from kgm3po.tasks.stages import stage_index, staged_potential
 
 OBS_MODES = ("camera", "state", "camera+kg")
 MAX_ARM_DOF = 7
@@ -177,9 +177,13 @@ class ManipulationEnv(gym.Env):
         return False
 
     def _evaluate(self) -> dict[str, float]:
-        """The task's quantities plus ``stage``, the ``stage_index`` of this state."""
+        """The task's quantities plus ``stage`` (``stage_index``), ``staged_potential`` and the number of
+        ``stages`` (what the ``staged`` reward term reads)."""
         q = self.task.evaluate(self.sim)
-        q["stage"] = float(stage_index(self.task.stages, q))
+        stages = self.task.stages
+        q["stage"] = float(stage_index(stages, q))
+        q["staged_potential"] = staged_potential(stages, q)
+        q["stages"] = float(len(stages))
         return q
 
     def step(self, action):

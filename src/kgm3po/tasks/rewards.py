@@ -1,8 +1,8 @@
 """Reward terms of the general formula, as named records (function, weight, parameters).
 
     r = a_succ 1[success] + g_Phi (Phi(s') - Phi(s)) + beta . dpsi - l_a |a_arm|^2 - l_j |q' - q|^2
-        - l_c 1[collision] - l_t   (+ w_p proximity(Phi(s')) + w_h 1[grasped(s')] + w_f 1[failure(s')],
-        weights 0 in the task, set for training)
+        - l_c 1[collision] - l_t   (+ w_p proximity(Phi(s')) + w_h 1[grasped(s')] + w_s staged(s')
+        + w_f 1[failure(s')], weights 0 in the task, set for training)
 
 Each term is a ``RewardTerm``; its function reads the quantities ``Task.evaluate()`` returned before and
 after the step (plus the action and joint positions). Signed weights live in config, so a task or a
@@ -71,6 +71,16 @@ def holding(ctx: RewardContext, params: Mapping[str, float]) -> float:
     return float(ctx.cur.get("grasped", 0.0))
 
 
+def staged(ctx: RewardContext, params: Mapping[str, float]) -> float:
+    """How far along the task's stages the state is, in [0, 1]: ``staged_potential / (stages + 1)``, paid every
+    step (``kgm3po.tasks.stages``). A level that rises at every stage reached (a grasp included, where the
+    task's potential stays flat) and, within a stage, with ``proximity``'s closeness of the potential: the
+    staged dense reward of ManiSkill's tasks (reach, grasped, placed while grasped) in one term. Weight 0 in
+    the task; a training run weights it with ``--reward-weight staged=W``, under the same bound as
+    ``proximity``."""
+    return float(ctx.cur.get("staged_potential", 0.0) / (ctx.cur.get("stages", 0.0) + 1.0))
+
+
 def events(ctx: RewardContext, params: Mapping[str, float]) -> float:
     """beta . dpsi: weighted increments of event indicators (params map event name -> beta)."""
     return float(sum(beta * (float(ctx.cur[k]) - float(ctx.prev[k])) for k, beta in params.items()))
@@ -128,6 +138,7 @@ def default_terms(events_beta: Mapping[str, float], success_weight: float = 10.0
         RewardTerm("potential", potential, 5.0),
         RewardTerm("proximity", proximity, 0.0, {"scale": 3.0}),
         RewardTerm("holding", holding, 0.0),
+        RewardTerm("staged", staged, 0.0),
         RewardTerm("events", events, 1.0, dict(events_beta)),
         RewardTerm("action", action_l2, -0.01),
         RewardTerm("joint_motion", joint_motion_l2, -0.01),

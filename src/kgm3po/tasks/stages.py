@@ -9,6 +9,7 @@ expert-start curriculum starts training episodes from the expert's first state a
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -61,6 +62,13 @@ def stage_index(stages: Sequence[Stage], q: Mapping[str, float]) -> int:
         if stages[k - 1].reached(q):
             return k
     return 0
+
+
+def staged_potential(stages: Sequence[Stage], q: Mapping[str, float], scale: float = 3.0) -> float:
+    """``stage_index`` plus the closeness of the task's potential within it, ``1 - tanh(scale * -Phi)`` in
+    (0, 1]: it rises at every stage reached, whatever the potential does there."""
+    closeness = 1.0 - math.tanh(scale * max(0.0, -float(q["potential"])))
+    return stage_index(stages, q) + closeness
 
 
 def stage_shares(stages: Sequence[Stage], furthest: Sequence[int]) -> dict[str, float]:

@@ -9,8 +9,8 @@ Entity layout (every entity on the ``step`` timeline of its episode's recording;
 - ``world/belief/nodes`` a box per graph node, labelled with the node's label and its flags (``seen``: in view
   this step, ``moved``, ``held``), the goal node in gold; ``world/belief/edges/<relation>`` one line strip per
   typed edge, one colour per relation; ``belief/flags`` the flags and ``belief/edges`` the triples as values;
-- ``action/<entry>``, ``reward/<term>`` and ``reward/total``, ``status/success``, and ``status/value`` when the
-  policy has a value estimate.
+- ``action/<entry>``, ``reward/<term>`` and ``reward/total``, ``status/success``, ``status/stage`` (the task's
+  ``stage_index``) with ``status/stage_name``, and ``status/value`` when the policy has a value estimate.
 
 Rerun stores and serves the data; nothing of the viewer is written here (docs/viewer.md).
 """
@@ -176,6 +176,10 @@ class EpisodeRecorder:
                 rec.log(f"reward/{term}", rr.Scalars(float(r)))
             rec.log("reward/total", rr.Scalars(float(reward)))
         rec.log("status/success", rr.Scalars(float(bool(info.get("success", False)))))
+        stage = int(info.get("privileged", {}).get("stage", 0))
+        rec.log("status/stage", rr.Scalars(float(stage)))
+        names = ["start", *(s.name for s in self.env.task.stages)]
+        rec.log("status/stage_name", rr.TextDocument(names[stage]))
         if value is not None:
             rec.log("status/value", rr.Scalars(float(value)))
 
