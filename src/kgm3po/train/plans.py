@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from kgm3po.tasks import TASK_ORDER, task_class
 
@@ -89,6 +90,11 @@ class Plan:
     evaluate_only: bool = False
     """Train nothing: evaluate finished runs on the ``novel`` split."""
     about: str = ""
+
+
+FROZEN: dict[str, Any] = {"curriculum": "default", "reward_weights": {}, "agent_config": {}, "kg": {}}
+"""The grid's training settings beyond each agent's own defaults (``kgm3po train`` options; the ``cpu`` budget
+passes them): runs made with others are reported apart (``report.run_variant``)."""
 
 
 M3PO_PAIR = (("m3po", "camera"), ("kg-m3po", "camera+kg"))

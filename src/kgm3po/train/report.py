@@ -2,11 +2,14 @@
 
 A run is any directory holding ``config.json``, ``metrics.csv`` and its final evaluation (``eval.json`` or
 ``summary.json``; ``eval-novel.json`` where present); a run still in progress is left out. Runs are grouped
-by (agent, obs, task, robot, graph noise); a cell's figure is the mean over its seeds with a 95 % bootstrap
-interval, and aggregates over tasks are rliable's IQM, mean and optimality gap with stratified-bootstrap
-intervals, plus the probability that camera+kg improves on camera. Every cell says its n; a cell with no run
-says ``not run``. The output (Markdown, LaTeX, CSV, PNG, ``index.html``) depends only on the runs, so
-regenerating it from the same files gives the same bytes. Protocol: docs/architecture.md §9.
+by (agent, obs, task, robot, graph noise) and pool only like with like: a run whose training settings differ
+from the grid's frozen ones (``plans.FROZEN``: curriculum, reward-weight, agent or graph overrides) is shown
+apart, its agent labelled with the settings that differ (``run_variant``). A cell's figure is the mean over
+its seeds with a 95 % bootstrap interval, and aggregates over tasks are rliable's IQM, mean and optimality
+gap with stratified-bootstrap intervals, plus the probability that camera+kg improves on camera. Every cell
+says its n; a cell with no run says ``not run``. The output (Markdown, LaTeX, CSV, PNG, ``index.html``)
+depends only on the runs, so regenerating it from the same files gives the same bytes. Protocol:
+docs/architecture.md §9.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import html
 import io
 import json
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,11 +31,13 @@ import numpy as np
 from rliable import library as rly
 from rliable import metrics
 
+from kgm3po.agents import agent_config
 from kgm3po.tasks import TASK_ORDER, task_class
 from kgm3po.train.curves import run_summary
-from kgm3po.train.plans import BASELINES
+from kgm3po.train.plans import BASELINES, FROZEN
 from kgm3po.train.run_dir import load_config, read_json
 from kgm3po.train.run_log import read_metrics
+from kgm3po.train.trainer import training_reward_weights
 
 THRESHOLD = 600.0
 BOOTSTRAP_REPS = 2000
@@ -53,10 +58,52 @@ class Run:
     rows: list[dict[str, Any]]
     summary: dict[str, Any] = field(default_factory=dict)
     novel: dict[str, Any] | None = None
+    variant: str = ""
+    """The training settings that differ from the trainer's defaults (``run_variant``)."""
+
+    @property
+    def label(self) -> str:
+        """The agent, with the settings that differ from the grid's frozen ones where they do."""
+        main = frozen_variant(self.agent, self.task)
+        return self.agent if self.variant == main else f"{self.agent} [{self.variant or 'trainer defaults'}]"
 
     @property
     def group(self) -> tuple[str, str, str, str, str]:
-        return self.agent, self.obs, self.task, self.robot, self.noise
+        return self.label, self.obs, self.task, self.robot, self.noise
+
+
+def run_variant(cfg: dict[str, Any]) -> str:
+    """The training settings of a run's ``config.json`` that differ from the trainer's defaults, as
+    ``key=value`` joined by ``, `` (empty: none): the curriculum, agent overrides, graph overrides other than
+    the noise level (a table of its own), and reward weights other than the agent's default levels."""
+    parts = [] if cfg.get("curriculum", "default") == "default" else [f"curriculum={cfg['curriculum']}"]
+    overrides = cfg.get("agent_config") or {}
+    try:
+        built, default = agent_config(cfg["agent"], overrides), agent_config(cfg["agent"], {})
+    except (ValueError, TypeError, KeyError):
+        built = default = None
+    if built is not None:  # an override equal to the default changes nothing
+        mine, base = _flat(asdict(built)), _flat(asdict(default))
+        parts += [f"{k}={v}" for k, v in sorted(mine.items()) if base.get(k) != v]
+    parts += [f"kg.{k}={v}" for k, v in sorted((cfg.get("kg") or {}).items()) if k != "noise"]
+    gamma = getattr(built, "gamma", None)
+    tasks = list(TASK_ORDER) if cfg.get("task") == "all" else [cfg.get("task", "")]
+    levels = training_reward_weights(gamma, tasks) if gamma is not None and tasks[0] in TASK_ORDER else {}
+    parts += [f"reward.{k}={v}" for k, v in sorted((cfg.get("reward_weights") or {}).items()) if levels.get(k) != v]
+    return ", ".join(parts)
+
+
+def _flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested config as ``dotted.key: value``."""
+    out: dict[str, Any] = {}
+    for k, v in tree.items():
+        out |= _flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v}
+    return out
+
+
+def frozen_variant(agent: str, task: str) -> str:
+    """``run_variant`` of a run at the grid's frozen settings (``plans.FROZEN``)."""
+    return run_variant({"agent": agent, "task": task, **FROZEN})
 
 
 def finished(run: Path) -> bool:
@@ -86,7 +133,7 @@ def load_runs(paths: list[Path]) -> list[Run]:
         noise = (cfg.get("kg") or {}).get("noise", "clean") if cfg.get("obs") == "camera+kg" else ""
         runs.append(
             Run(d, cfg["agent"], cfg.get("obs", ""), cfg["task"], cfg["robot"], int(cfg["seed"]), noise, rows,
-                summary, novel)
+                summary, novel, run_variant(cfg))
         )  # fmt: skip
     return runs
 
@@ -248,6 +295,37 @@ def generalisation_table(runs: list[Run]) -> Table:
                                                                      "novel %"], rows  # fmt: skip
 
 
+def stage_table(runs: list[Run]) -> Table:
+    """Per task and cell: the share of final-evaluation episodes that reached each of the task's stages, mean
+    over the seeds whose evaluation recorded stages."""
+    rows = []
+    for (agent, obs, task, robot, noise), cell in sorted(_by_group(runs).items()):
+        if task not in TASK_ORDER:
+            continue
+        shares = [s for r in cell if (s := (r.summary.get("stages") or {}).get(task))]
+        if not shares:
+            continue
+        names = [s.name for s in task_class(task).stages]
+        cells = " · ".join(f"{n} {np.mean([s.get(n, 0.0) for s in shares]):.2f}" for n in names)
+        rows.append([task, agent, obs if not noise or noise == "clean" else f"{obs} ({noise})", robot,
+                     str(len(shares)), cells])  # fmt: skip
+    header = ["task", "agent", "obs", "robot", "n", "episodes reaching each stage (final evaluation)"]
+    return "Where runs get stuck: stages reached", header, rows
+
+
+def provenance_line(runs: list[Run]) -> str:
+    """The commits, MuJoCo versions and machines of the runs a report is made of."""
+
+    def values(get: Any) -> str:
+        found = sorted({str(v) for r in runs if (v := get(r.summary))})
+        missing = sum(1 for r in runs if not get(r.summary))
+        return ", ".join(found + ([f"unrecorded ({missing})"] if missing else [])) or "none"
+
+    mujoco = values(lambda s: ((s.get("provenance") or {}).get("packages") or {}).get("mujoco"))
+    return (f"Provenance: commits {values(lambda s: s.get('commit'))}; MuJoCo {mujoco}; machines "
+            f"{values(lambda s: s.get('machine'))}.")  # fmt: skip
+
+
 def cost_table(runs: list[Run]) -> Table:
     rows, sps = [], defaultdict(list)
     for (agent, obs, task, robot, _), cell in sorted(_by_group(runs).items()):
@@ -367,12 +445,14 @@ def build_report(paths: list[Path], out: Path) -> dict[str, Any]:
         if png is not None:
             plots.append(png.name)
     tables += [("noise", noise_table(runs)), ("generalisation", generalisation_table(runs)), ("cost", cost_table(runs))]
+    tables.append(("stages", stage_table(runs)))
     for robot in robots:
         for task in (*TASK_ORDER, "all"):
             png = curve_plot(runs, task, robot, out / f"curve-{task}-{robot}.png")
             if png is not None:
                 plots.append(png.name)
-    md = [f"# Reproduction report\n\n{len(runs)} runs. Cells: mean [95 % CI] (n seeds); `not run` = no run yet.\n"]
+    md = [f"# Reproduction report\n\n{len(runs)} runs. Cells: mean [95 % CI] (n seeds); `not run` = no run yet.\n",
+          provenance_line(runs) + "\n"]  # fmt: skip
     for name, table in tables:
         md.append(_markdown(table))
         (out / f"{name}.csv").write_text(_csv(table))
