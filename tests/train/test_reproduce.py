@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from kgm3po.train.plans import PLANS, grid
-from kgm3po.train.reproduce import dry_run, run_state
+from kgm3po.train.reproduce import GridBusyError, dry_run, grid_lock, locate, run_state
 from tests.train.processes import descendants, is_ray, wait_gone
 
 SMOKE = ["single-task", "--budget", "smoke", "--seeds", "1", "--tasks", "pick-cube", "--agents", "m3po,kg-m3po"]
@@ -42,6 +42,32 @@ def test_dry_run_reports_state_and_core_hours(tmp_path: Path):
     assert lines[0].startswith("partial") and lines[1].startswith("missing") and "core-h" in lines[0]
     assert lines[-1].startswith("6 runs: 0 done, 6 to run, about")  # 3 PO tasks × {M3PO, KG-M3PO}
     assert run_state(tmp_path / "nowhere") == "missing"
+
+
+def test_a_finished_run_counts_wherever_it_lies_under_out(tmp_path: Path):
+    (spec,) = [s for s in grid("single-task", "cpu", seeds=1, tasks=["shell-pick"], agents=["kg-m3po"])]
+    elsewhere = tmp_path / "po" / spec.name
+    elsewhere.mkdir(parents=True)
+    (elsewhere / "config.json").write_text("{}")
+    assert locate(spec, tmp_path) == spec.directory(tmp_path)  # a partial run elsewhere is not this cell's
+    (elsewhere / "summary.json").write_text("{}")
+    assert locate(spec, tmp_path) == elsewhere and dry_run([spec], tmp_path)[0].startswith("done")
+
+
+def test_a_second_grid_on_the_same_out_is_refused_at_once(tmp_path: Path):
+    with grid_lock(tmp_path, "single-task"):
+        proc = subprocess.Popen(
+            [sys.executable, "-c", "from pathlib import Path; from kgm3po.train.reproduce import grid_lock\n"
+             f"with grid_lock(Path({str(tmp_path)!r}), 'po'): pass"],
+            stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode != 0 and "GridBusyError" in err and "kgm3po reproduce single-task, pid" in err
+        # flock: a second open file of this process is refused too
+        with pytest.raises(GridBusyError, match="in use by a running grid"), grid_lock(tmp_path, "po"):
+            pass
+    with grid_lock(tmp_path, "po"):  # released with the first grid
+        pass
 
 
 def _interruptible() -> None:

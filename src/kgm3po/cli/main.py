@@ -621,7 +621,7 @@ def _cmd_embed_goals(args: argparse.Namespace) -> None:
 
 def _cmd_reproduce(args: argparse.Namespace) -> None:
     from kgm3po.train.plans import grid
-    from kgm3po.train.reproduce import dry_run, evaluate_novel, run_grid
+    from kgm3po.train.reproduce import GridBusyError, dry_run, evaluate_novel, run_grid
 
     if args.plan == "generalisation":
         if args.dry_run:
@@ -640,6 +640,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> None:
             return
         try:
             failed = run_grid(specs, args.out, args.ray_address, args.max_parallel)
+        except GridBusyError as exc:
+            raise UsageError(str(exc)) from None
         except KeyboardInterrupt:
             raise SystemExit(
                 "kgm3po: interrupted; the runs stopped with their checkpoints, run again to resume"

@@ -6,20 +6,23 @@ killed worker loses at most one checkpoint interval, and a finished run is skipp
 by the cores each occupies (a local instance sized to this machine by default, ``--ray-address`` joins a
 cluster). The child is tied to its Ray worker (it dies with it), so stopping ``reproduce`` (Ctrl-C or SIGTERM) stops
 the runs, each keeping its last checkpoint.
-The ``generalisation`` plan evaluates every finished run of ``OUT`` on the ``novel`` split instead.
+The ``generalisation`` plan evaluates every finished run of ``OUT`` on the ``novel`` split instead. One grid
+runs per ``OUT`` at a time (``grid_lock``), and a finished run counts for its cell wherever it lies under
+``OUT`` (``locate``: runs of one cell made by another plan).
 """
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import fcntl
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +50,50 @@ EVAL_OVERHEAD = 1.1
 NOVEL_EPISODES = 50
 
 
+LOCK_NAME = ".reproduce.lock"
+"""The file under ``OUT`` a running grid holds locked (its pid and plan inside, for the refusal message)."""
+
+
+class GridBusyError(RuntimeError):
+    """Another ``kgm3po reproduce`` holds ``OUT``."""
+
+
+@contextlib.contextmanager
+def grid_lock(out: Path, plan: str) -> Iterator[None]:
+    """Hold ``OUT``'s grid lock (an exclusive ``flock``, released when this process ends, however it ends);
+    ``GridBusyError`` at once, naming the grid that holds it, when another process has it."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / LOCK_NAME
+    f = path.open("a+")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.seek(0)
+        holder = f.read().strip() or "another process"
+        f.close()
+        msg = f"{out} is in use by a running grid ({holder}); wait for it or choose another --out"
+        raise GridBusyError(msg) from None
+    try:
+        f.seek(0)
+        f.truncate()
+        f.write(f"kgm3po reproduce {plan}, pid {os.getpid()}, since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        f.flush()
+        yield
+    finally:
+        fcntl.flock(f, fcntl.LOCK_UN)
+        f.close()
+
+
+def locate(spec: RunSpec, out: Path) -> Path:
+    """The run's directory: its own under ``OUT/<plan>/`` unless that one is not done and a finished run of
+    the same name lies elsewhere under ``OUT`` (the same cell made by another plan)."""
+    own = spec.directory(out)
+    if run_state(own) == "done" or not Path(out).is_dir():
+        return own
+    found = sorted(p for p in Path(out).glob(f"*/{spec.name}") if p != own and run_state(p) == "done")
+    return found[0] if found else own
+
+
 def run_state(run_dir: Path) -> str:
     """``done`` (final ``summary.json`` written), ``partial`` (a run was started there) or ``missing``."""
     if (run_dir / "summary.json").is_file():
@@ -66,11 +113,12 @@ def dry_run(specs: list[RunSpec], out: Path) -> list[str]:
     """One line per run: state, estimated core-hours, directory; then the totals."""
     lines, todo, done = [], 0.0, 0
     for spec in specs:
-        state = run_state(spec.directory(out))
+        where = locate(spec, out)
+        state = run_state(where)
         hours = core_hours(spec)
         done += state == "done"
         todo += 0.0 if state == "done" else hours
-        lines.append(f"{state:8s} {hours:8.2f} core-h  {spec.directory(out)}")
+        lines.append(f"{state:8s} {hours:8.2f} core-h  {where}")
     lines.append(f"{len(specs)} runs: {done} done, {len(specs) - done} to run, about {todo:.1f} core-hours left")
     return lines
 
@@ -114,16 +162,24 @@ def run_grid(
     report: Callable[[str], None] = print,
 ) -> list[str]:
     """Run every run of ``specs`` that is not done, as Ray tasks; one progress line per finished run.
-    Returns the names of the runs that failed."""
+    Returns the names of the runs that failed. Refused at once (``GridBusyError``) while another grid runs on
+    ``out``."""
+    out = Path(out).resolve()  # Ray workers need not share this process's working directory
+    with grid_lock(out, specs[0].plan if specs else "?"):
+        return _run_grid(specs, out, ray_address, max_parallel, report)
+
+
+def _run_grid(
+    specs: list[RunSpec], out: Path, ray_address: str | None, max_parallel: int | None, report: Callable[[str], None]
+) -> list[str]:
     import ray
 
     from kgm3po.train.ray_collect import NORMAL_PRIORITY
 
-    out = Path(out).resolve()  # Ray workers need not share this process's working directory
-    todo = [s for s in specs if run_state(s.directory(out)) != "done"]
+    todo = [s for s in specs if run_state(locate(s, out)) != "done"]
     for s in specs:
         if s not in todo:
-            report(f"skip     {s.name} (done)")
+            report(f"skip     {s.name} (done in {locate(s, out).parent.name}/)")
     if not todo:
         return []
 
@@ -208,4 +264,14 @@ def evaluate_novel(out: Path, report: Callable[[str], None] = print, episodes: i
     return failed
 
 
-__all__ = ["PLANS", "core_hours", "dry_run", "evaluate_novel", "run_grid", "run_state"]
+__all__ = [
+    "PLANS",
+    "GridBusyError",
+    "core_hours",
+    "dry_run",
+    "evaluate_novel",
+    "grid_lock",
+    "locate",
+    "run_grid",
+    "run_state",
+]
