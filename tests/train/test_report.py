@@ -17,6 +17,8 @@ def test_run_variant_names_only_the_settings_that_differ_from_the_defaults():
     assert run_variant({**base, "curriculum": "expert-starts"}) == "curriculum=expert-starts"
     weights = {**LEVELS, "staged": 0.5, "proximity": 0.0}
     assert run_variant({**base, "reward_weights": weights}) == "reward.proximity=0.0, reward.staged=0.5"
+    staged = {**training_reward_weights(0.8, ["pick-place"], "staged"), "collision": -0.05}
+    assert run_variant({**base, "reward_weights": staged}) == "shaping=staged, reward.collision=-0.05"
     assert run_variant({**base, "agent_config": {"size": "tiny"}}) == "size=tiny"
 
 

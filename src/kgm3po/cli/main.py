@@ -247,6 +247,13 @@ def build_parser() -> argparse.ArgumentParser:
         "scene graph's under kg. (kg.noise=high, kg.source=ground_truth)",
     )
     tr.add_argument(
+        "--shaping",
+        type=_choice("shaping", ["levels", "staged"]),
+        default="levels",
+        help="training-reward shaping: levels (potential, events, proximity and holding levels) or staged (the "
+        "staged level alone; evaluation keeps the task's reward either way)",
+    )
+    tr.add_argument(
         "--reward-weight",
         action="append",
         default=[],
@@ -507,6 +514,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         agent_config=agent_settings,
         kg=kg_settings,
         split=args.split,
+        shaping=args.shaping,
         reward_weights=_reward_weights(args.reward_weight),
         ray_address=args.ray_address,
         overlap=TrainConfig.overlap if args.overlap is None else args.overlap,

@@ -75,7 +75,8 @@ class Run:
 def run_variant(cfg: dict[str, Any]) -> str:
     """The training settings of a run's ``config.json`` that differ from the trainer's defaults, as
     ``key=value`` joined by ``, `` (empty: none): the curriculum, agent overrides, graph overrides other than
-    the noise level (a table of its own), and reward weights other than the agent's default levels."""
+    the noise level (a table of its own), the shaping whose weights the run has, and reward weights beyond it
+    (``trainer.training_reward_weights``)."""
     parts = [] if cfg.get("curriculum", "default") == "default" else [f"curriculum={cfg['curriculum']}"]
     overrides = cfg.get("agent_config") or {}
     try:
@@ -88,8 +89,14 @@ def run_variant(cfg: dict[str, Any]) -> str:
     parts += [f"kg.{k}={v}" for k, v in sorted((cfg.get("kg") or {}).items()) if k != "noise"]
     gamma = getattr(built, "gamma", None)
     tasks = list(TASK_ORDER) if cfg.get("task") == "all" else [cfg.get("task", "")]
-    levels = training_reward_weights(gamma, tasks) if gamma is not None and tasks[0] in TASK_ORDER else {}
-    parts += [f"reward.{k}={v}" for k, v in sorted((cfg.get("reward_weights") or {}).items()) if levels.get(k) != v]
+    weights = cfg.get("reward_weights") or {}
+    if gamma is not None and tasks[0] in TASK_ORDER:  # weights of a named shaping are named by it
+        base = training_reward_weights(gamma, tasks)
+        staged = training_reward_weights(gamma, tasks, "staged")
+        if all(weights.get(k) == v for k, v in staged.items()):
+            base = staged
+            parts.append("shaping=staged")
+        parts += [f"reward.{k}={v}" for k, v in sorted(weights.items()) if base.get(k) != v]
     return ", ".join(parts)
 
 

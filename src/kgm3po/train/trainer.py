@@ -74,10 +74,22 @@ advantage), and a share below 1 keeps hovering at the goal worth less than succe
 the discount: 0.5 each for γ 0.8 (PPO, M3PO), 0.025 each for 0.99 (runs behind it: BENCHMARKS.md)."""
 
 
-def training_reward_weights(gamma: float, tasks: list[str]) -> dict[str, float]:
-    """The level-term weights every training env gets unless ``reward_weights`` overrides them."""
+SHAPINGS = ("levels", "staged")
+"""How the training envs shape the reward (``TrainConfig.shaping``)."""
+
+
+def training_reward_weights(gamma: float, tasks: list[str], shaping: str = "levels") -> dict[str, float]:
+    """The reward weights every training env gets unless ``reward_weights`` overrides them. ``levels``: the
+    task's formula plus ``proximity`` and ``holding``, each ``LEVEL_SHARE * success * (1 - gamma) / 2``.
+    ``staged``: success, penalties and the ``staged`` level alone at the two levels' sum; the potential
+    difference and the event increments are off, since both pay back a grasp when it is released, and a release
+    is how a place ends (BENCHMARKS.md, "Where runs get stuck")."""
+    if shaping not in SHAPINGS:
+        raise ValueError(f"unknown shaping {shaping!r}; valid shapings: {', '.join(SHAPINGS)}")
     success = min(t.weight for task in tasks for t in task_class(task)().reward_terms() if t.name == "success")
     w = round(LEVEL_SHARE * success * (1.0 - gamma) / 2, 6)
+    if shaping == "staged":
+        return {"proximity": 0.0, "holding": 0.0, "potential": 0.0, "events": 0.0, "staged": 2 * w}
     return {"proximity": w, "holding": w}
 
 
@@ -109,6 +121,9 @@ class TrainConfig:
     this value, then evaluate and summarise as at the budget's end (None: spend the whole budget). The
     schedules still run over ``steps``, so a stopped run trained exactly as the full one up to that point."""
     randomisation: str = "default"
+    shaping: str = "levels"
+    """Training-reward shaping (``training_reward_weights``): ``levels`` (the task's potential and events plus
+    the proximity and holding levels) or ``staged`` (the staged level instead of all four)."""
     reward_weights: dict[str, float] = field(default_factory=dict)
     """Training envs' reward-term weight overrides by term name, on top of ``training_reward_weights``
     (evaluation keeps the task's weights, so normalised scores stay comparable); the run's config.json
@@ -161,7 +176,8 @@ class TrainConfig:
             if self.obs != "camera+kg":
                 raise ValueError(f"graph settings (kg.*) need obs camera+kg; {self.agent} trains on {self.obs}")
             kg_config(self.kg)  # here, not in an env worker or the collection actor
-        self.reward_weights = {**training_reward_weights(settings.gamma, self.tasks), **self.reward_weights}
+        shaped = training_reward_weights(settings.gamma, self.tasks, self.shaping)
+        self.reward_weights = {**shaped, **self.reward_weights}
         for task in self.tasks:
             terms = [t.name for t in task_class(task)().reward_terms()]
             unknown = sorted(set(self.reward_weights) - set(terms))
