@@ -1,4 +1,4 @@
-"""The shipped calibration covers every env; the normalised score follows DESIGN §9."""
+"""The shipped calibration covers every env; the normalised score follows docs/architecture.md §9."""
 
 from __future__ import annotations
 

@@ -14,7 +14,6 @@ from typing import Any
 
 from kgm3po.tasks import TASK_ORDER, task_class
 
-FO_TASKS = tuple(t for t in TASK_ORDER if not task_class(t).partially_observable)
 PO_TASKS = tuple(t for t in TASK_ORDER if task_class(t).partially_observable)
 BASELINES = ("ppo", "sac", "impala", "tdmpc2", "dreamerv3")
 TINY_AGENT_SETTINGS = {

@@ -98,10 +98,11 @@ class TrainConfig:
     """One training run."""
 
     task: str = "pick-cube"
-    """A task id, or ``all`` (one agent on all five tasks of the robot, envs mixed)."""
+    """A task id, or ``all`` (one agent on every task of the robot, envs mixed)."""
     robot: str = "franka"
     agent: str = "kg-m3po"
-    """``kg-m3po`` (camera + scene graph), ``m3po`` (camera only), ``ppo``, ``sac`` or ``impala``."""
+    """``kg-m3po`` (camera + scene graph), ``m3po`` (camera only), or a baseline: ``ppo``, ``sac``, ``tdmpc2``,
+    ``dreamerv3``, ``impala`` (``kgm3po.agents.AGENTS``)."""
     steps: int = 20_000
     """Env-step budget (all envs together)."""
     num_envs: int = 8
