@@ -40,8 +40,8 @@ class ManipulationEnv(gym.Env):
     Observation (``obs_mode="camera"``): ``rgb`` (3, H, W) uint8 wrist image, ``proprio`` (22,) float32,
     ``goal`` (384,) float32 sentence embedding of the goal, ``task_id`` one-hot (an entry per registered task).
     ``obs_mode="state"`` replaces ``rgb`` by ``state``, the task's privileged state vector (no rendering);
-    ``obs_mode="camera+kg"`` adds ``graph``, the padded scene-graph tensors of ``kgm3po.knowledge`` (settings in ``kg``: a
-    ``KGConfig`` or a dict such as ``{"source": "ground_truth", "noise": "low"}``).
+    ``obs_mode="camera+kg"`` adds ``graph``, the padded scene-graph tensors of ``kgm3po.knowledge`` (settings in
+    ``kg``: a ``KGConfig`` or a dict such as ``{"source": "ground_truth", "noise": "low"}``).
     Action: (7,) in [-1, 1], see ``kgm3po.sim.controller``. ``info`` has ``success``, ``goal``,
     ``reward_terms`` and ``privileged`` (the task's evaluation quantities, with ``stage``).
 
