@@ -169,7 +169,7 @@ def test_training_envs_weight_the_level_terms_by_the_agents_discount_unless_over
     assert cfg.reward_weights == {"proximity": 0.0, "holding": 0.5, "collision": -0.05}
     assert TrainConfig(**{**vars(cfg)}).reward_weights == cfg.reward_weights  # a resumed config is unchanged
     staged = TrainConfig(task="pick-place", shaping="staged")
-    assert staged.reward_weights == {"proximity": 0.0, "holding": 0.0, "potential": 0.0, "events": 0.0, "staged": 1.0}
+    assert staged.reward_weights == {"proximity": 0.5, "holding": 0.0, "events": 0.0, "staged": 0.5}
     assert TrainConfig(**{**vars(staged)}).reward_weights == staged.reward_weights
     with pytest.raises(ValueError, match="unknown shaping 'dense'; valid shapings: levels, staged"):
         TrainConfig(shaping="dense")

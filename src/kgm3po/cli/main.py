@@ -251,7 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=_choice("shaping", ["levels", "staged"]),
         default="levels",
         help="training-reward shaping: levels (potential, events, proximity and holding levels) or staged (the "
-        "staged level alone; evaluation keeps the task's reward either way)",
+        "staged level in place of holding, no events; evaluation keeps the task's reward either way)",
     )
     tr.add_argument(
         "--reward-weight",

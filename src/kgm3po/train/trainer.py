@@ -81,15 +81,15 @@ SHAPINGS = ("levels", "staged")
 def training_reward_weights(gamma: float, tasks: list[str], shaping: str = "levels") -> dict[str, float]:
     """The reward weights every training env gets unless ``reward_weights`` overrides them. ``levels``: the
     task's formula plus ``proximity`` and ``holding``, each ``LEVEL_SHARE * success * (1 - gamma) / 2``.
-    ``staged``: success, penalties and the ``staged`` level alone at the two levels' sum; the potential
-    difference and the event increments are off, since both pay back a grasp when it is released, and a release
-    is how a place ends (BENCHMARKS.md, "Where runs get stuck")."""
+    ``staged``: the ``staged`` level in place of ``holding``, and the event increments off: both pay for a
+    grasp while it lasts and take it back at a release, and a release is how a place ends (BENCHMARKS.md,
+    "Where runs get stuck"); the potential difference and ``proximity`` keep the reach signal."""
     if shaping not in SHAPINGS:
         raise ValueError(f"unknown shaping {shaping!r}; valid shapings: {', '.join(SHAPINGS)}")
     success = min(t.weight for task in tasks for t in task_class(task)().reward_terms() if t.name == "success")
     w = round(LEVEL_SHARE * success * (1.0 - gamma) / 2, 6)
     if shaping == "staged":
-        return {"proximity": 0.0, "holding": 0.0, "potential": 0.0, "events": 0.0, "staged": 2 * w}
+        return {"proximity": w, "holding": 0.0, "events": 0.0, "staged": w}
     return {"proximity": w, "holding": w}
 
 
@@ -124,7 +124,7 @@ class TrainConfig:
     randomisation: str = "default"
     shaping: str = "levels"
     """Training-reward shaping (``training_reward_weights``): ``levels`` (the task's potential and events plus
-    the proximity and holding levels) or ``staged`` (the staged level instead of all four)."""
+    the proximity and holding levels) or ``staged`` (the staged level in place of holding, no events)."""
     reward_weights: dict[str, float] = field(default_factory=dict)
     """Training envs' reward-term weight overrides by term name, on top of ``training_reward_weights``
     (evaluation keeps the task's weights, so normalised scores stay comparable); the run's config.json
