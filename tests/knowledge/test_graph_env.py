@@ -144,3 +144,31 @@ def test_bad_graph_settings_are_one_line_errors():
         make_env("pick-cube", "franka", obs_mode="camera+kg", kg={"nmax": 8})
     with pytest.raises(ValueError, match="n_max"):
         make_env("pick-cube", "franka", obs_mode="camera+kg", kg={"n_max": 3})
+
+
+def test_a_cover_that_slips_in_the_grasp_stays_held_and_lands_where_it_is():
+    """po-pick-place, seed 0: the cover's knob slips in the expert's grasp while it is carried (the fingers
+    tighten); the cover stays held, so its cloud follows the hand, the gripper is never read as inside it,
+    and once set down its belief is within 1 cm of the truth."""
+    from kgm3po.eval.graph_quality import reference_graph
+
+    env = make_env("po-pick-place", "franka", obs_mode="camera+kg")
+    env.reset(seed=0)
+    ref = reference_graph(env)
+    ref.reset(env.kg.last_frame, np.random.default_rng(0))
+    expert, inside = env.task.expert(), RELATIONS.index("inside")
+    ee, cover = env.kg.graph.index("ee"), env.kg.graph.index("cover")
+    carried, lapses = 0, 0
+    for _ in range(env.task.horizon):
+        _, _, term, trunc, _ = env.step(expert.act(env.sim, env.task))
+        ref.step(env.kg.last_frame)
+        if env.sim.data.xpos[env.task.cover_body][2] > env.task.cover_start[2] + 0.02:  # lifted off the table
+            carried += 1
+            lapses += env.kg.source.held != "cover"
+        assert not env.kg.graph.edges[inside, ee, cover]
+        if term or trunc:
+            break
+    env.close()
+    truth = ref.graph.node("cover").box.centre
+    assert carried >= 3 and lapses == 0
+    assert np.linalg.norm(env.kg.graph.node("cover").box.centre - truth) < 0.01

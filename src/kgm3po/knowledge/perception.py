@@ -83,8 +83,9 @@ class PerceptionConfig:
     """... and the fingers are blocked: the measured opening (0 closed, 1 open) exceeds the commanded one by
     this ..."""
     hold_settled: float = 0.05
-    """... and settled: the opening changed by less than this since the previous step. A held object follows
-    the tool point's translation before the visual tracker refines it."""
+    """... and, to start holding, settled: the opening changed by less than this since the previous step (an
+    object already held stays held while the fingers tighten as it slips). A held object follows the tool
+    point's translation before the visual tracker refines it."""
     associate_iou: float = 0.1
     """Id-less detections: minimum 3-D IoU with an existing object's box."""
     associate_similarity: float = 0.8

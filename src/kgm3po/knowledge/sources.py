@@ -143,15 +143,18 @@ class PerceptionSource(GraphSource):
 
     def _held(self, tool: np.ndarray) -> str | None:
         """The movable object the gripper holds, if any: the fingers are blocked (measured opening above the
-        commanded one) and settled (opening steady since the last step), and the tool point lies inside the
-        object's grown box (the nearest such object)."""
+        commanded one) and settled (opening steady since the last step; an object already held stays held
+        while the fingers tighten on it as it slips in the grasp), and the tool point lies inside the object's
+        grown box (the nearest such object)."""
         cfg = self.cfg.perception
         sim = self.world.sim
         ctl = sim.controller
         opening, previous = sim.gripper_opening(), self.opening
         self.opening = opening
         closure = float(np.mean((sim.data.ctrl[ctl.grip_act] - ctl.grip_open) / (ctl.grip_closed - ctl.grip_open)))
-        if opening - (1.0 - closure) < cfg.hold_blocked or abs(opening - previous) > cfg.hold_settled:
+        if opening - (1.0 - closure) < cfg.hold_blocked:
+            return None
+        if abs(opening - previous) > cfg.hold_settled and self.held is None:
             return None
         best, best_d = None, np.inf
         for i in self.movable:
