@@ -27,6 +27,25 @@ def test_one_update_moves_the_gnn(kg_venv):
     assert not unchanged, f"GNN parameters not moved: {unchanged}"
 
 
+def test_a_frozen_gnn_stays_at_its_initialisation_while_the_rest_learns(kg_venv, venv):
+    torch.manual_seed(0)
+    agent = make_agent(
+        "kg-m3po",
+        kg_venv.single_observation_space,
+        7,
+        5,
+        {"rollout": 6, "epochs": 1, "minibatches": 1, "freeze_gnn": True},
+    )
+    enc = agent.model.obs_encoder
+    gnn0 = {n: p.detach().clone() for n, p in enc.graph.named_parameters()}
+    wk0 = {n: p.detach().clone() for n, p in enc.w_knowledge.named_parameters()}
+    agent.update(collect(agent, kg_venv, 6))
+    assert all(torch.equal(p, gnn0[n]) for n, p in enc.graph.named_parameters())
+    assert not all(torch.equal(p, wk0[n]) for n, p in enc.w_knowledge.named_parameters())  # W_K still learns
+    with pytest.raises(ValueError, match="freeze_gnn needs a graph observation"):
+        make_agent("m3po", venv.single_observation_space, 7, 5, {"freeze_gnn": True})
+
+
 def test_switches_and_schedules(kg_venv):
     space = kg_venv.single_observation_space
     off = make_agent(

@@ -172,3 +172,29 @@ def test_a_cover_that_slips_in_the_grasp_stays_held_and_lands_where_it_is():
     truth = ref.graph.node("cover").box.centre
     assert carried >= 3 and lapses == 0
     assert np.linalg.norm(env.kg.graph.node("cover").box.centre - truth) < 0.01
+
+
+def test_a_static_graph_keeps_the_reset_build_and_no_relations_means_no_edges():
+    """The ablations of ``KGConfig``: ``updates=static`` leaves every object node as the reset built it while
+    the lifted cube moves (the gripper's node still follows the arm); ``relations=none`` gives no edge."""
+    from kgm3po.knowledge.config import kg_config
+
+    env = make_env("pick-cube", "franka", obs_mode="camera+kg", kg={"updates": "static", "relations": "none"})
+    assert env.kg.cfg == kg_config({"updates": "static", "relations.enabled": False})
+    obs, _ = env.reset(seed=0)
+    name = env.task.cube_names[env.task.target]
+    start = env.kg.graph.node(name).box.centre.copy()
+    ee_start = env.kg.graph.nodes[0].box.centre.copy()
+    expert = env.task.expert()
+    for _ in range(env.task.horizon):
+        obs, _, term, trunc, _ = env.step(expert.act(env.sim, env.task))
+        assert not env.kg.graph.edges.any() and not obs["graph"]["edges"].any()
+        if term or trunc:
+            break
+    moved = np.linalg.norm(env.sim.data.xpos[env.task.target_body] - start)
+    assert moved > 0.03  # the cube was lifted ...
+    assert np.array_equal(env.kg.graph.node(name).box.centre, start)  # ... and the graph did not follow
+    assert np.linalg.norm(env.kg.graph.nodes[0].box.centre - ee_start) > 0.03
+    env.close()
+    with pytest.raises(ValueError, match="updates"):
+        make_env("pick-cube", "franka", obs_mode="camera+kg", kg={"updates": "sometimes"})

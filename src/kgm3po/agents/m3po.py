@@ -100,6 +100,9 @@ class M3POConfig(AgentConfig):
     bonus_max: float = 2.0
     world_model_loss: bool = True
     """Ablation switch: consistency and reward losses."""
+    freeze_gnn: bool = False
+    """Ablation switch (graph observations only): the scene-graph GNN ``h_φ`` gets no gradient and stays at its
+    initialisation; the projection ``W_K`` of its readout still learns."""
     model_horizon: int = 3
     """Steps of the multi-step consistency / reward loss."""
     rho: float = 0.5
@@ -147,7 +150,11 @@ class M3PO(ModelPolicyState):
             self.bins,
             cfg.log_std_init,
         )
-        self.optim = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
+        if cfg.freeze_gnn:
+            if not use_graph:
+                raise ValueError("freeze_gnn needs a graph observation (obs camera+kg); this agent sees none")
+            self.model.obs_encoder.freeze_graph()
+        self.optim = torch.optim.Adam([p for p in self.model.parameters() if p.requires_grad], lr=cfg.lr)
         self.bonus_scale = RunningScale()
         self.action_dim = action_dim
         self.progress = 0.0

@@ -11,6 +11,9 @@ from kgm3po.knowledge.perception import PerceptionConfig
 from kgm3po.knowledge.relations import RelationConfig
 from kgm3po.settings import Bounds, override, validate
 
+UPDATES = ("live", "static")
+"""How the graph changes after its reset build (``KGConfig.updates``)."""
+
 
 @dataclass(frozen=True)
 class KGConfig:
@@ -30,11 +33,15 @@ class KGConfig:
     """Every this many steps the flagged subgraph is refreshed (boxes refit, embeddings, relations)."""
     seen_scale: int = 50
     """``steps since seen`` is divided by this and clipped to 1 in the node features."""
+    updates: str = "live"
+    """``live``: the sources update the graph every step; ``static`` (an ablation): the graph is built from
+    the reset's scans and never updated after, except the end-effector node, which follows the kinematics."""
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     relations: RelationConfig = field(default_factory=RelationConfig)
     amodal: AmodalConfig = field(default_factory=AmodalConfig)
 
     bounds: ClassVar[Bounds] = {"n_max": (2, None), "refresh_every": (1, None), "seen_scale": (1, None)}
+    choices: ClassVar[dict[str, tuple[Any, ...]]] = {"updates": UPDATES}
 
     def __post_init__(self) -> None:
         validate(self)
@@ -47,11 +54,14 @@ class KGConfig:
 
 def kg_config(value: KGConfig | dict[str, Any] | None) -> KGConfig:
     """A ``KGConfig`` from None (defaults), a config, or a dict of overrides (dotted keys reach the nested
-    perception / relation / amodal settings, e.g. ``relations.near``)."""
+    perception / relation / amodal settings, e.g. ``relations.near_max_distance``; ``relations=none`` is the
+    no-edges ablation, ``relations.enabled=false``)."""
     if value is None:
         return KGConfig()
     if isinstance(value, KGConfig):
         return value
     if isinstance(value, dict):
+        if "relations" in value and str(value["relations"]).strip().lower() in ("none", "null"):
+            value = {k: v for k, v in value.items() if k != "relations"} | {"relations.enabled": False}
         return override(KGConfig(), value, what="graph")
     raise ValueError(f"graph settings must be a KGConfig or a dict, got {type(value).__name__}")

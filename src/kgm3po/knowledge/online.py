@@ -4,6 +4,8 @@ Per step: the source updates the objects the wrist camera sees (dynamic objects 
 end-effector node follows the kinematics. Every ``refresh_every`` steps the flagged subgraph — nodes the
 moved-object detector flagged, new nodes and the end-effector — gets its boxes refit, its label embeddings
 refreshed and its relations recomputed; then the flags clear. Objects out of view keep their last belief.
+Two ablations (``KGConfig``): ``updates="static"`` keeps the reset's graph, ``relations.enabled=False`` drops
+every edge.
 """
 
 from __future__ import annotations
@@ -88,6 +90,14 @@ class OnlineGraph:
         g = self.graph
         g.step += 1
         refresh = g.step % self.cfg.refresh_every == 0
+        if self.cfg.updates == "static":  # the reset's graph stays; only the gripper's own node follows the arm
+            g.nodes[0].box = self._ee_box()  # type: ignore[union-attr]
+            t1 = time.perf_counter()
+            if refresh:
+                self._relations(np.array([0]))
+            self.tensors.write_state(g, self.noise, self.rng)
+            self._time(t0, t1)
+            return
         beliefs = self.source.step(wrist, g.step, refresh)
         new = [s for s, k in enumerate(self.keys) if g.nodes[s] is None and k in beliefs]
         for slot in new:
@@ -100,9 +110,12 @@ class OnlineGraph:
         if refresh or new:
             self._refresh(new)
         self.tensors.write_state(g, self.noise, self.rng)
-        t2 = time.perf_counter()
+        self._time(t0, t1)
+
+    def _time(self, t0: float, t1: float) -> None:
+        """Book a step: ``t0`` its start, ``t1`` the end of its per-step update (the rest is refresh)."""
         self.timing["update_s"] += t1 - t0
-        self.timing["refresh_s"] += t2 - t1
+        self.timing["refresh_s"] += time.perf_counter() - t1
         self.timing["steps"] += 1
 
     def observation(self) -> dict[str, np.ndarray]:
@@ -146,6 +159,9 @@ class OnlineGraph:
         """Recompute the edges (all, or those touching ``rows``); absent slots get far-away placeholder boxes
         and their edges are cleared."""
         g = self.graph
+        if not self.cfg.relations.enabled:  # the no-edges ablation: nodes only
+            g.edges[...] = False
+            return
         far = Box(np.array([1e3, 1e3, 1e3]), np.full(3, 1e-3))
         boxes = [n.box if n is not None else far for n in g.nodes]
         compute_relations(boxes, self.containers, self.cfg.relations, self.cfg.n_max, rows=rows, out=g.edges)

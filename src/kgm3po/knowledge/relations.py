@@ -35,6 +35,8 @@ ON, UNDER, INSIDE, CONTAINS, IN_FRONT_OF, BEHIND, LEFT_OF, RIGHT_OF, NEAR = rang
 class RelationConfig:
     """Thresholds of the relation rules (lengths in m)."""
 
+    enabled: bool = True
+    """False (the ``kg.relations=none`` ablation): the graph has nodes only, no edges."""
     on_min_overlap: float = 0.3
     """``on``: footprint overlap divided by the footprint area of the upper box must exceed this."""
     on_max_gap: float = 0.02

@@ -71,6 +71,12 @@ class ObservationEncoder(nn.Module):
         self.proprio_dim = prop_dim
         self.out_dim = cfg.image_proj + (cfg.knowledge_dim if self.graph is not None else 0) + cfg.text_dim + prop_dim
 
+    def freeze_graph(self) -> None:
+        """Stop every gradient into the GNN ``h_φ`` (the frozen-GNN ablation); its weights stay as they are."""
+        if self.graph is None:
+            raise ValueError("this encoder has no graph branch to freeze")
+        self.graph.requires_grad_(False)
+
     def forward(self, obs: Mapping[str, Any]) -> torch.Tensor:
         """``s_t`` [B, out_dim] from a batched observation dict of tensors (see ``obs_to_torch``)."""
         goal = obs["goal"].float()
