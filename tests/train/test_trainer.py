@@ -228,16 +228,17 @@ def test_stop_at_success_ends_training_at_the_first_evaluation_that_reaches_it(t
         TrainConfig(stop_at_success=1.5)
 
 
-def test_the_graph_ablations_train_evaluate_and_resume(tmp_path: Path):
-    """``kg.updates=static``, ``kg.relations=none`` and ``freeze_gnn=true`` together: recorded in settings.json
-    (so the report keeps such runs apart), trained, resumed and evaluated through the real CLI."""
+def test_the_graph_ablations_and_the_memory_train_evaluate_and_resume(tmp_path: Path):
+    """``kg.updates=static``, ``kg.relations=none``, ``freeze_gnn=true`` and ``memory=gru`` together: recorded
+    in settings.json (so the report keeps such runs apart), trained, resumed and evaluated through the real CLI."""
     run = tmp_path / "ablations"
     switches = ["--set", "kg.updates=static", "--set", "kg.relations=none", "--set", "freeze_gnn=true"]
+    switches += ["--set", "memory=gru"]
     args = ["train", "--agent", "kg-m3po", "--checkpoint-every", "16", "--no-video", "--out", str(run), *switches]
     kgm3po(*args, "--steps", "32", *TINY)
     tree = json.loads((run / "settings.json").read_text())
     assert tree["graph"]["updates"] == "static" and tree["graph"]["relations"]["enabled"] is False
-    assert tree["agent"]["freeze_gnn"] is True
+    assert tree["agent"]["freeze_gnn"] is True and tree["agent"]["memory"] == "gru"
     kgm3po(*args, "--steps", "48", "--resume", *TINY)
     summary = json.loads((run / "eval.json").read_text())
     assert summary["step"] == 48 and summary["resumed_from"] == [32]

@@ -100,6 +100,12 @@ class M3POConfig(AgentConfig):
     bonus_max: float = 2.0
     world_model_loss: bool = True
     """Ablation switch: consistency and reward losses."""
+    memory: str = "none"
+    """``gru``: a GRU over the fused state carries a memory through each episode (zero at its start), which the
+    latent encoder reads beside the state; PPO then learns on whole rollout sequences through time. ``none``:
+    memoryless (the default)."""
+    memory_dim: int = 64
+    """Width of that memory."""
     freeze_gnn: bool = False
     """Ablation switch (graph observations only): the scene-graph GNN ``h_φ`` gets no gradient and stays at its
     initialisation; the projection ``W_K`` of its readout still learns."""
@@ -125,8 +131,9 @@ class M3POConfig(AgentConfig):
         "rho": (0.0, 1.0),
         "consistency_coef": (0.0, None),
         "reward_coef": (0.0, None),
+        "memory_dim": (1, None),
     }
-    choices: ClassVar[dict[str, tuple[Any, ...]]] = {"size": tuple(MODEL_SIZES)}
+    choices: ClassVar[dict[str, tuple[Any, ...]]] = {"size": tuple(MODEL_SIZES), "memory": ("none", "gru")}
 
 
 class M3PO(ModelPolicyState):
@@ -149,7 +156,11 @@ class M3PO(ModelPolicyState):
             EncoderConfig(use_graph=use_graph),
             self.bins,
             cfg.log_std_init,
+            memory=cfg.memory_dim if cfg.memory == "gru" else 0,
         )
+        self._memory: dict[int, torch.Tensor] = {}
+        """Per batch size (the training envs, an evaluation's single env), the memory each env's next step
+        starts from."""
         if cfg.freeze_gnn:
             if not use_graph:
                 raise ValueError("freeze_gnn needs a graph observation (obs camera+kg); this agent sees none")
@@ -175,8 +186,19 @@ class M3PO(ModelPolicyState):
     def act(
         self, obs: dict[str, torch.Tensor], deterministic: bool = False, rng: np.random.Generator | None = None
     ) -> tuple[np.ndarray, dict[str, torch.Tensor]]:
-        """(actions (N, A) in [-1, 1], extras for the rollout: log-probability under the policy, value, latent)."""
-        z, e = self.model.encode(obs)
+        """(actions (N, A) in [-1, 1], extras for the rollout: log-probability under the policy, value, latent;
+        with memory, the memory before and after the step)."""
+        memory: dict[str, torch.Tensor] = {}
+        if self.model.memory is None:
+            z, e = self.model.encode(obs)
+        else:
+            n = len(obs["task_id"])
+            m_in = self._memory.get(n)
+            if m_in is None:
+                m_in = torch.zeros(n, self.cfg.memory_dim)
+            z, e, m_out = self.model.encode_step(obs, m_in)
+            self._memory[n] = m_out.clone()
+            memory = {"memory_in": m_in, "memory_out": m_out}
         mean, log_std = self.model.policy(z, e)
         use = torch.zeros(len(z), dtype=torch.bool)
         if deterministic:
@@ -194,6 +216,7 @@ class M3PO(ModelPolicyState):
         # probability of executing it, so its gradient is not the policy gradient of the executed policy
         logp = gaussian_log_prob(raw, mean, log_std)
         extras = {"raw_action": raw, "logprob": logp, "value": self.model.value(z, e), "latent": z, "planned": use}
+        extras.update(memory)
         return raw.clamp(-1, 1).numpy().astype(np.float64), extras
 
     # ---------------------------------------------------------------- learning
@@ -201,13 +224,13 @@ class M3PO(ModelPolicyState):
         c = self.cfg
         T, N = ro.T, ro.N
         envs_per_mb = max(N // c.minibatches, 1)
-        acted = {k: ro.extras[k] for k in ("logprob", "latent", "value")}
+        acted = {k: ro.extras[k] for k in ("logprob", "latent", "value", "memory_out") if k in ro.extras}
         weight = None
         if c.decoupled and ro.stale:  # everything the update starts from, under the learner's weights now
             acted = self._proximal(ro, envs_per_mb)
             weight = behaviour_weights(acted["logprob"], ro.extras["logprob"])
         with torch.no_grad():
-            z, zn = self._latents(ro, acted["latent"])
+            z, zn = self._latents(ro, acted["latent"], acted.get("memory_out"))
             e = self.model.task(flatten(ro.obs))
             a = ro.actions.reshape(T * N, -1)
             v_next = self.model.value(zn, e).view(T, N)
@@ -242,12 +265,31 @@ class M3PO(ModelPolicyState):
         out.update(bonus=float(bonus.mean()), beta=self.beta, p_plan=self.p_plan, value_gap=float(gap.mean()))
         return out
 
-    def _latents(self, ro: Rollout, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _latents(
+        self, ro: Rollout, z: torch.Tensor, memory: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """(T*N, L) latents ``z`` of the observations (stored at act time, or recomputed for a stale rollout) and
         of the true next observations: the next step's latent within an episode, freshly encoded at episode ends
-        and for the rollout's last step."""
-        zn = next_step(ro, z, lambda o: self.model.encode(o)[0])
+        and for the rollout's last step (with memory: from the memory after the step, ``memory`` (T, N, M))."""
+        if memory is None:
+            zn = next_step(ro, z, lambda o: self.model.encode(o)[0])
+        else:
+            zn = next_step(ro, z, lambda o, m: self.model.encode_step(o, m)[0], memory)
         return z.reshape(ro.T * ro.N, -1), zn.reshape(ro.T * ro.N, -1)
+
+    def _sequence(self, ro: Rollout, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(z, e, memory), each (T, n, ·), of the rollout's sequences of envs ``idx``, the memory run from the
+        one stored at the rollout's first step and zeroed where an episode starts."""
+        done = (ro.terminated[:, idx] + ro.truncated[:, idx]).clamp(max=1.0)
+        starts = torch.cat([torch.zeros(1, len(idx)), done[:-1]])
+        obs = index(ro.obs, (slice(None), idx))
+        return self.model.encode_sequence(obs, ro.extras["memory_in"][0, idx], starts)
+
+    def episodes_ended(self, done: np.ndarray) -> None:
+        """Zero the memory of the envs whose episode ended (``done``: one flag per env); memoryless: nothing."""
+        memory = self._memory.get(len(done))
+        if memory is not None:
+            memory[torch.as_tensor(np.asarray(done, bool))] = 0.0
 
     @torch.no_grad()
     def _proximal(self, ro: Rollout, envs_per_chunk: int) -> dict[str, torch.Tensor]:
@@ -256,16 +298,23 @@ class M3PO(ModelPolicyState):
         of the learner's policy and value, as when collection and updates take turns."""
         T, N = ro.T, ro.N
         out = {"logprob": torch.empty(T, N), "value": torch.empty(T, N)}
-        latents = []
+        latents, memories = [], []
         for start in range(0, N, envs_per_chunk):
             idx = torch.arange(start, min(start + envs_per_chunk, N))
-            z, e = self.model.encode(flatten(index(ro.obs, (slice(None), idx))))
+            if self.model.memory is None:
+                z, e = self.model.encode(flatten(index(ro.obs, (slice(None), idx))))
+            else:
+                z, e, m = self._sequence(ro, idx)
+                z, e = z.reshape(T * len(idx), -1), e.reshape(T * len(idx), -1)
+                memories.append(m)
             mean, log_std = self.model.policy(z, e)
             raw = ro.extras["raw_action"][:, idx].reshape(T * len(idx), -1)
             out["logprob"][:, idx] = gaussian_log_prob(raw, mean, log_std).view(T, len(idx))
             out["value"][:, idx] = self.model.value(z, e).view(T, len(idx))
             latents.append(z.view(T, len(idx), -1))
         out["latent"] = torch.cat(latents, 1)
+        if memories:
+            out["memory_out"] = torch.cat(memories, 1)
         return out
 
     def _loss(
@@ -279,8 +328,11 @@ class M3PO(ModelPolicyState):
     ) -> tuple[torch.Tensor, dict[str, float]]:
         c = self.cfg
         T, n = ro.T, len(idx)
-        obs = flatten(index(ro.obs, (slice(None), idx)))
-        z, e = self.model.encode(obs)
+        if self.model.memory is None:
+            z, e = self.model.encode(flatten(index(ro.obs, (slice(None), idx))))
+        else:  # back-propagation through the whole sequence
+            z, e, _ = self._sequence(ro, idx)
+            z, e = z.reshape(T * n, -1), e.reshape(T * n, -1)
         mean, log_std = self.model.policy(z, e)
         raw = ro.extras["raw_action"][:, idx].reshape(T * n, -1)
         logp = gaussian_log_prob(raw, mean, log_std)
@@ -351,9 +403,11 @@ class M3PO(ModelPolicyState):
             "optim": self.optim.state_dict(),
             "bonus_scale": self.bonus_scale.state_dict(),
             "config": asdict(self.cfg),
+            "memory": {str(n): m.clone() for n, m in self._memory.items()},
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.model.load_state_dict(state["model"])
         self.optim.load_state_dict(state["optim"])
         self.bonus_scale.load_state_dict(state["bonus_scale"])
+        self._memory = {int(n): m.clone() for n, m in state.get("memory", {}).items()}

@@ -44,17 +44,20 @@ def index(obs: Any, idx: Any) -> Any:
     return obs[idx]
 
 
-def next_step(ro: Rollout, stored: torch.Tensor, fn: Callable[[Any], torch.Tensor]) -> torch.Tensor:
+def next_step(
+    ro: Rollout, stored: torch.Tensor, fn: Callable[..., torch.Tensor], *per_step: torch.Tensor
+) -> torch.Tensor:
     """A per-step quantity of the true next observations, (T, N, ...): within an episode the ``stored`` value of
-    the next step (computed at act time with the same parameters), ``fn(next_obs)`` freshly at episode ends
-    (the final observation, not the reset one) and for the rollout's last step."""
+    the next step (computed at act time with the same parameters), ``fn(next_obs, *per_step)`` freshly at
+    episode ends (the final observation, not the reset one) and for the rollout's last step; ``per_step`` are
+    (T, N, ...) tensors taken at the same (t, n), e.g. a recurrent memory after the step."""
     out = torch.empty_like(stored)
     out[:-1] = stored[1:]
     need = (ro.terminated + ro.truncated) > 0
     need[-1] = True
     t, n = need.nonzero(as_tuple=True)
     with torch.no_grad():
-        out[t, n] = fn(index(ro.next_obs, (t, n)))
+        out[t, n] = fn(index(ro.next_obs, (t, n)), *(x[t, n] for x in per_step))
     return out
 
 

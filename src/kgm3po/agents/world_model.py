@@ -3,7 +3,8 @@ TD-MPC2 (``tdmpc2.py``) builds on the same ``LatentModel``.
 
 s  = ObservationEncoder(obs)              image CNN (+ scene-graph GNN) + text + proprio
 e  = task embedding (nn.Embedding, max-norm 1), from the obs's task one-hot
-z  = h(s, e)        SimNorm latent        z' = d(z, a, e)   SimNorm latent
+m  = GRU(s, m_prev)  optional recurrent memory over the fused state, zero at episode starts
+z  = h(s, e)  or  h(s, m, e)  SimNorm latent        z' = d(z, a, e)   SimNorm latent
 r  = R(z, a, e)     two-hot symlog        v  = V(z, e)      two-hot symlog
 pi(a | z, e) = N(tanh(mu(z, e)), exp(log_std))   log_std a free parameter per action dimension
 """
@@ -17,6 +18,7 @@ import torch
 from torch import nn
 
 from kgm3po.agents.common import SimNorm, TwoHot, mlp
+from kgm3po.agents.rollout import flatten
 from kgm3po.models import EncoderConfig, ObservationEncoder
 
 
@@ -61,13 +63,17 @@ class LatentModel(nn.Module):
         bins: TwoHot,
         enc_hidden: int | None = None,
         enc_layers: int = 2,
+        memory: int = 0,
     ) -> None:
-        """``enc_hidden`` / ``enc_layers``: width and hidden-layer count of ``h`` (default: the heads' width, 2)."""
+        """``enc_hidden`` / ``enc_layers``: width and hidden-layer count of ``h`` (default: the heads' width, 2);
+        ``memory``: width of a GRU over the fused state whose output ``h`` also reads (0: none)."""
         super().__init__()
         self.obs_encoder = ObservationEncoder(obs_space, encoder)
         self.task_emb = nn.Embedding(num_tasks, size.task_dim, max_norm=1.0)
         L, H, E, A = size.latent, size.hidden, size.task_dim, action_dim
-        self.h = mlp(self.obs_encoder.out_dim + E, enc_hidden or H, L, enc_layers, out_act=SimNorm(size.simnorm_group))
+        s_dim = self.obs_encoder.out_dim
+        self.memory = nn.GRUCell(s_dim, memory) if memory else None
+        self.h = mlp(s_dim + memory + E, enc_hidden or H, L, enc_layers, out_act=SimNorm(size.simnorm_group))
         self.d = mlp(L + A + E, H, L, out_act=SimNorm(size.simnorm_group))
         self.R = mlp(L + A + E, H, bins.bins)
         self.bins = bins
@@ -78,9 +84,33 @@ class LatentModel(nn.Module):
         return self.task_emb(obs["task_id"][..., : self.task_emb.num_embeddings].argmax(-1))
 
     def encode(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        """(z, e) of a batch of observations."""
+        """(z, e) of a batch of observations (a model without memory)."""
         e = self.task(obs)
         return self.h(torch.cat([self.obs_encoder(obs), e], -1)), e
+
+    def encode_step(
+        self, obs: dict[str, torch.Tensor], m: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(z, e, m') of a batch of observations and the memory ``m`` (B, M) before them."""
+        s, e = self.obs_encoder(obs), self.task(obs)
+        m = self.memory(s, m)  # type: ignore[misc]
+        return self.h(torch.cat([s, m, e], -1)), e, m
+
+    def encode_sequence(
+        self, obs: dict[str, torch.Tensor], m0: torch.Tensor, starts: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(z, e, m) of (T, n) sequences of observations, each (T, n, ·): the memory enters step 0 as ``m0``
+        (n, M) and is zeroed where ``starts`` (T, n) marks an episode's first step; gradients flow through the
+        whole sequence."""
+        T, n = starts.shape
+        flat = flatten(obs)
+        s, e = self.obs_encoder(flat).view(T, n, -1), self.task(flat).view(T, n, -1)
+        m, out = m0, []
+        for t in range(T):
+            m = self.memory(s[t], m * (1.0 - starts[t, :, None]))  # type: ignore[misc]
+            out.append(m)
+        mem = torch.stack(out)
+        return self.h(torch.cat([s, mem, e], -1)), e, mem
 
     def next(self, z: torch.Tensor, a: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
         return self.d(torch.cat([z, a, e], -1))
@@ -104,8 +134,9 @@ class WorldModel(LatentModel):
         encoder: EncoderConfig,
         bins: TwoHot,
         log_std_init: float = -0.5,
+        memory: int = 0,
     ) -> None:
-        super().__init__(obs_space, action_dim, num_tasks, size, encoder, bins)
+        super().__init__(obs_space, action_dim, num_tasks, size, encoder, bins, memory=memory)
         L, H, E, A = size.latent, size.hidden, size.task_dim, action_dim
         self.V = mlp(L + E, H, bins.bins)
         self.mu = mlp(L + E, H, A)

@@ -321,6 +321,9 @@ def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) ->
         )
         if state is not None:
             agent.load_state_dict(state["agent"])
+            ended = getattr(agent, "episodes_ended", None)
+            if ended is not None:  # the in-flight episodes restart (no env physics is saved): per-env state too
+                ended(np.ones(cfg.num_envs, dtype=bool))
         log = RunLogger(run_dir, resume_step=prog.step if resume else None)
         # One intra-op thread while acting: the env workers hold the cores then, and OpenMP threads spinning
         # against busy cores made a batch-2 conv stack 100x slower on 2 cores. During the update the workers
