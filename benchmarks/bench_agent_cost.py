@@ -4,7 +4,7 @@
 Fills the agent's replay from pick-cube (Franka) with uniform-random actions, then times one ``gradient_step``
 (TD-MPC2: one batch of sub-trajectories; DreamerV3: one batch of sequences, world model + actor + critic) and
 one ``act`` for ``--envs`` envs (TD-MPC2: an MPPI plan; DreamerV3: an RSSM filter step and the actor), at one
-intra-op thread (the trainer's ``--update-threads 1``). Writes a JSON to ``benchmarks/results/``.
+intra-op thread (the trainer's ``--update-threads 1``). Writes a JSON to ``benchmarks/results/agent-cost/``.
 
     python benchmarks/bench_agent_cost.py --agent tdmpc2 --obs camera camera+kg state --steps 3
     python benchmarks/bench_agent_cost.py --agent dreamerv3 --obs camera camera+kg state --steps 3
@@ -117,7 +117,8 @@ def main() -> None:
             rows.append(row)
             print(json.dumps(row))
     stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
-    out = Path(__file__).parent / "results" / f"{args.agent}-cost-{stamp}.json"
+    out = Path(__file__).parent / "results" / "agent-cost" / f"{args.agent}-{stamp}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"machine": platform.processor() or platform.machine(), "rows": rows}, indent=1))
     print(f"wrote {out}")
 

@@ -1,4 +1,4 @@
-"""Env-step throughput of the batched vector env (docs/architecture.md §11), written to benchmarks/results/.
+"""Env-step throughput of the batched vector env (docs/architecture.md §11), written to benchmarks/results/env-speed/.
 
     python benchmarks/bench_env.py            # the BENCHMARKS.md table
     python benchmarks/bench_env.py --quick    # one configuration
@@ -65,8 +65,8 @@ def main() -> None:
             f"{r.get('breakdown_ms_per_step', '')}",
             flush=True,
         )
-    out = Path(__file__).parent / "results" / f"env_{time.strftime('%Y%m%d-%H%M%S')}.json"
-    out.parent.mkdir(exist_ok=True)
+    out = Path(__file__).parent / "results" / "env-speed" / f"pick-cube-{time.strftime('%Y%m%d-%H%M%S')}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"machine": platform.platform(), "processor": platform.processor(), "date": time.strftime("%Y-%m-%d")}
     out.write_text(json.dumps({**meta, "results": rows}, indent=2))
     print(f"wrote {out}")

@@ -1,4 +1,4 @@
-"""Scene-graph cost and quality (docs/architecture.md §5, §11), written to benchmarks/results/.
+"""Scene-graph cost and quality (docs/architecture.md §5, §11), written to benchmarks/results/graph-speed/.
 
     python benchmarks/bench_kg.py               # throughput, split and quality (about 10 minutes on 2 cores)
     python benchmarks/bench_kg.py --no-quality  # throughput and split only
@@ -67,8 +67,8 @@ def main() -> None:
         if args.no_quality
         else {t: cli("graph-eval", "--task", t, "--episodes", str(args.episodes)) for t in TASKS},
     }
-    out = Path(__file__).parent / "results" / f"kg-{time.strftime('%Y%m%d-%H%M%S')}.json"
-    out.parent.mkdir(exist_ok=True)
+    out = Path(__file__).parent / "results" / "graph-speed" / f"franka-pick-cube-{time.strftime('%Y%m%d-%H%M%S')}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))
     print(
         f"vector env, 16 envs / 2 workers: camera {med['camera']:.0f}, camera+kg {med['camera+kg']:.0f} "

@@ -6,7 +6,7 @@
     python benchmarks/bench_learning.py sac-pick-cube   # SAC camera+kg, pick-cube, 300k (issue 6)
     python benchmarks/bench_learning.py ppo-po-pick     # PPO camera vs camera+kg, po-pick, 300k each (issue 6)
     python benchmarks/bench_learning.py state-pick-cube # PPO on privileged state, pick-cube, 1M (upper bound)
-    python benchmarks/bench_learning.py plot RUN...     # curves of run directories -> benchmarks/results/*.png
+    python benchmarks/bench_learning.py plot RUN...     # curves of runs -> a PNG in benchmarks/results/learning/
 
 Each run writes ``runs/bench-<agent>-<obs>-<task>``; an interrupted run continues with the same command
 (``--resume`` is added when the run directory exists), so a budget can span several invocations.
@@ -67,14 +67,14 @@ def main() -> None:
     what = args[0] if args else "pick-cube"
     if what == "plot":
         runs = [Path(p) for p in args[1:]]
-        png = Path(__file__).parent / "results" / f"curves-{time.strftime('%Y%m%d-%H%M%S')}.png"
+        png = Path(__file__).parent / "results" / "learning" / f"curves-{time.strftime('%Y%m%d-%H%M%S')}.png"
         print(plot_curves(runs, png))
         print(json.dumps({str(r): run_summary(r) for r in runs}, indent=1))
         return
     if what not in RUNS:
         raise SystemExit(f"unknown benchmark {what!r}; valid: {', '.join(RUNS)}, plot")
     outs = [run(*spec, extra) for spec in RUNS[what]]
-    png = Path(__file__).parent / "results" / f"curves-{what}.png"
+    png = Path(__file__).parent / "results" / "learning" / f"curves-{what}.png"
     print(plot_curves(outs, png, title=f"{what} / Franka"))
     print(json.dumps({str(r): run_summary(r) for r in outs}, indent=1))
 

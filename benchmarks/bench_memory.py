@@ -3,7 +3,7 @@
 python benchmarks/bench_memory.py [--task pick-place] [--obs camera+kg] [--envs 16] [--rounds 8] [--steps 250]
 
 Prints one line per round and writes the rounds, the failed (retried) resets and the machine to
-``benchmarks/results/memory-<task>-<obs>-<time>.json``.
+``benchmarks/results/memory/<task>-<obs>-<time>.json``.
 """
 
 from __future__ import annotations
@@ -58,8 +58,10 @@ def main() -> None:
     out = (
         Path(__file__).parent
         / "results"
-        / f"memory-{args.task}-{args.obs.replace('+', '-')}-{time.strftime('%Y%m%d-%H%M%S')}.json"
+        / "memory"
+        / f"{args.task}-{args.obs.replace('+', '-')}-{time.strftime('%Y%m%d-%H%M%S')}.json"
     )
+    out.parent.mkdir(parents=True, exist_ok=True)
     record = {
         "command": "python benchmarks/bench_memory.py " + " ".join(f"--{k} {v}" for k, v in vars(args).items()),
         "machine": f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores".strip(),

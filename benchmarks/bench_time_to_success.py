@@ -77,7 +77,10 @@ def main() -> None:
     for r in rows:
         when = "not reached" if r["steps_to_target"] is None else f"{r['steps_to_target']} env steps"
         print(f"{r['arm']:>13} seed {r['seed']}: {when}, {r['train_s']:.0f} s training, {r['steps_per_s']} env-steps/s")
-    out = args.json_out or Path(__file__).parent / "results" / f"time-to-success-{time.strftime('%Y%m%d-%H%M%S')}.json"
+    out = args.json_out or (
+        Path(__file__).parent / "results" / "time-to-success" / f"time-to-success-{time.strftime('%Y%m%d-%H%M%S')}.json"
+    )
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"target": args.target, "command": sys.argv, "runs": rows}, indent=1))
     print(out)
 

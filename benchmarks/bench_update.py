@@ -5,7 +5,7 @@ Collects one rollout (16 envs × the agent's 64 steps, pick-cube, Franka, inline
 variant: ``eager`` (the default) and ``compile`` (``torch.compile`` of the observation encoder's forward, the
 lever that fuses its elementwise ops). The variants alternate, so a busy machine slows both alike. One profiled
 update gives the share of the convolutions (forward, backward and the ReLU backward between them). Writes a JSON
-to ``benchmarks/results/``.
+to ``benchmarks/results/train-speed/``.
 
     python benchmarks/bench_update.py --agent kg-m3po --repeats 3
 """
@@ -89,7 +89,8 @@ def main() -> None:
     }
     print(json.dumps(result, indent=1))
     stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
-    out = Path(__file__).parent / "results" / f"update-cost-{args.agent}-{stamp}.json"
+    out = Path(__file__).parent / "results" / "train-speed" / f"{args.agent}-update-cost-{stamp}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))
     print(f"wrote {out}")
 
