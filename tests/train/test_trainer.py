@@ -244,3 +244,15 @@ def test_the_graph_ablations_and_the_memory_train_evaluate_and_resume(tmp_path: 
     assert summary["step"] == 48 and summary["resumed_from"] == [32]
     ev = json.loads(kgm3po("eval", "--run", str(run), "--episodes", "1", "--json").stdout)
     assert 0 <= ev["normalized_score"] <= 1000
+
+
+def test_settings_record_the_frozen_defaults_and_what_a_run_departs_from():
+    from kgm3po.train.plans import FROZEN_ON
+    from kgm3po.train.trainer import TrainConfig
+
+    assert TrainConfig().settings_tree()["frozen"] == {"on": FROZEN_ON, "differs": []}
+    staged = TrainConfig(shaping="staged", kg={"updates": "static"}).settings_tree()["frozen"]["differs"]
+    assert staged == ["shaping", "reward_weights", "kg"]
+    assert TrainConfig(agent="m3po", agent_config={"memory": "gru"}).settings_tree()["frozen"]["differs"] == [
+        "agent_config"
+    ]

@@ -40,6 +40,7 @@ from kgm3po.train.checkpoint import CheckpointManager, capture_rng, load_checkpo
 from kgm3po.train.collect import VectorCollector
 from kgm3po.train.curves import run_record
 from kgm3po.train.evaluate import evaluate_agent
+from kgm3po.train.plans import FROZEN, FROZEN_ON
 from kgm3po.train.run_dir import check_resume, load_config, make_run_dir, save_config, write_json
 from kgm3po.train.run_log import RunLogger
 
@@ -220,7 +221,21 @@ class TrainConfig:
             "graph": asdict(kg) if kg is not None else None,
             "env": {"randomisation": self.randomisation, "split": self.split, "reward_weights": self.reward_weights},
             "curriculum": describe(without_pinned(preset_terms(self.curriculum), tuple(self.reward_weights))),
+            "frozen": self.frozen_departures(),
         }
+
+    def frozen_departures(self) -> dict[str, Any]:
+        """The date the grid's settings were frozen (``plans.FROZEN_ON``) and which of them (``plans.FROZEN``)
+        this run departs from (empty: a run at the frozen defaults)."""
+        differs = [k for k in ("curriculum", "shaping") if getattr(self, k) != FROZEN[k]]
+        gamma = self.agent_settings.gamma
+        if (
+            self.reward_weights
+            != training_reward_weights(gamma, self.tasks, FROZEN["shaping"]) | FROZEN["reward_weights"]
+        ):
+            differs.append("reward_weights")
+        differs += [k for k in ("agent_config", "kg") if (getattr(self, k) or {}) != FROZEN[k]]
+        return {"on": FROZEN_ON, "differs": differs}
 
     @property
     def env_settings(self) -> dict[str, Any]:
