@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from kgm3po.train.report import Run, provenance_line, run_variant, stage_table
+from kgm3po.train.report import Run, controls_table, provenance_line, run_variant, stage_table
 from kgm3po.train.trainer import training_reward_weights
 
 LEVELS = training_reward_weights(0.8, ["pick-place"])
@@ -38,3 +38,21 @@ def test_stage_table_and_provenance_keep_variants_apart():
     assert rows[0][4] == "1" and rows[0][5].startswith("reach 1.00 · grasp 0.50") and "in_bin 0.00" in rows[0][5]
     line = provenance_line(runs)
     assert "commits abc1234" in line and "MuJoCo 4.2.0, unrecorded (1)" in line
+
+
+def test_controls_table_pools_each_switch_apart_and_says_n():
+    def run(agent: str, obs: str, seed: int, variant: str, success: float) -> Run:
+        summary = {"success": success, "tasks": {"shell-pick": {"final_score": 1000 * success}}}
+        noise = "clean" if obs == "camera+kg" else ""
+        return Run(Path(f"{agent}{variant}{seed}"), agent, obs, "shell-pick", "franka", seed, noise, [], summary,
+                   None, variant)  # fmt: skip
+
+    runs = [run("kg-m3po", "camera+kg", s, "", 0.6) for s in range(3)]
+    runs += [run("kg-m3po", "camera+kg", 0, "kg.updates=static", 0.2), run("m3po", "camera", 0, "memory=gru", 0.3)]
+    runs += [run("kg-m3po", "camera+kg", 0, "curriculum=expert-starts", 0.9)]  # not a control: in no row
+    _, _, rows = controls_table(runs)
+    shell = {r[2]: r for r in rows if r[0] == "shell-pick"}
+    assert shell["kg-m3po"][4] == "60 [60, 60] (n=3)" and shell["kg-m3po [kg.updates=static]"][4].endswith("(n=1)")
+    assert shell["m3po [memory=gru]"][5] == "300 [300, 300] (n=1)"
+    assert shell["kg-m3po [kg.relations=none]"][4] == "not run" and shell["m3po"][4] == "not run"
+    assert all(r[4] == "not run" for r in rows if r[0] == "pick-place")

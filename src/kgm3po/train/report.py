@@ -320,6 +320,37 @@ def stage_table(runs: list[Run]) -> Table:
     return "Where runs get stuck: stages reached", header, rows
 
 
+CONTROLS: tuple[tuple[str, str, str, str], ...] = (
+    ("kg-m3po", "camera+kg", "", "nothing: the live graph, its edges, the GNN trained end to end"),
+    ("kg-m3po", "camera+kg", "kg.updates=static", "the updates: the reset's graph for the whole episode"),
+    ("kg-m3po", "camera+kg", "kg.relations=none", "the edges: nodes only"),
+    ("kg-m3po", "camera+kg", "freeze_gnn=True", "the GNN's training: frozen at its initialisation"),
+    ("kg-m3po", "camera+kg", "kg.source=ground_truth", "perception: simulator boxes instead"),
+    ("m3po", "camera", "memory=gru", "the graph, for a GRU memory over the camera stream"),
+    ("m3po", "camera", "", "the graph and every memory"),
+)
+"""The controls of the graph: (agent, obs, the variant beyond the frozen settings, what it takes away)."""
+CONTROL_TASKS = ("shell-pick", "pick-place")
+
+
+def controls_table(runs: list[Run]) -> Table:
+    """Per control task and robot, each control's success and final score (mean [95 % CI], n seeds): what the
+    graph's memory, its updates, its edges and its training each add (docs/architecture.md §5)."""
+    rows = []
+    for task in CONTROL_TASKS:
+        for robot in sorted({r.robot for r in runs}) or ["franka"]:
+            for agent, obs, extra, removes in CONTROLS:
+                want = ", ".join(p for p in (frozen_variant(agent, task), extra) if p)
+                cell = [r for r in runs if (r.agent, r.obs, r.task, r.robot, r.noise in ("", "clean"), r.variant)
+                        == (agent, obs, task, robot, True, want)]  # fmt: skip
+                succ, fin = _task_stat(cell, task, "success"), _task_stat(cell, task, "final_score")
+                label = f"{agent} [{extra}]" if extra else agent
+                rows.append([task, robot, label, removes, _fmt(mean_ci(succ) if succ else None, len(succ)),
+                             _fmt(mean_ci(fin) if fin else None, len(fin))])  # fmt: skip
+    header = ["task", "robot", "agent", "takes away", "Succ. %", "Final"]
+    return "Controls: what each part of the graph adds", header, rows
+
+
 def provenance_line(runs: list[Run]) -> str:
     """The commits, MuJoCo versions and machines of the runs a report is made of."""
 
@@ -452,7 +483,7 @@ def build_report(paths: list[Path], out: Path) -> dict[str, Any]:
         if png is not None:
             plots.append(png.name)
     tables += [("noise", noise_table(runs)), ("generalisation", generalisation_table(runs)), ("cost", cost_table(runs))]
-    tables.append(("stages", stage_table(runs)))
+    tables += [("stages", stage_table(runs)), ("controls", controls_table(runs))]
     for robot in robots:
         for task in (*TASK_ORDER, "all"):
             png = curve_plot(runs, task, robot, out / f"curve-{task}-{robot}.png")
