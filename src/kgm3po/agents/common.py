@@ -12,8 +12,8 @@ from torch import nn
 
 class Mish(nn.Mish):
     """``nn.Mish``, computed as ``x * n (n + 2) / (n (n + 2) + 2)`` with ``n = exp(x)`` when no gradient is
-    needed: the same function (tanh(softplus(x)) rewritten; max difference ~1e-6), 3x faster on this CPU
-    build, where aten's Mish took 39 % of an MPPI plan. Training keeps aten's forward and backward."""
+    needed: the same function (tanh(softplus(x)) rewritten; max difference ~1e-6), faster than aten's on
+    CPU builds, where it dominates an MPPI plan. Training keeps aten's forward and backward."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if torch.is_grad_enabled() and x.requires_grad:

@@ -70,12 +70,12 @@ class M3POConfig(AgentConfig):
     desired_kl: float = 0.0
     """Adaptive learning rate (rsl_rl's schedule) when > 0: after each minibatch the rate is divided by 1.5
     when the KL between the old and new policy exceeds 2x this, multiplied by 1.5 when it falls below half.
-    Off by default: with an encoder shared by policy, value and world model it starved learning."""
+    Off by default: with an encoder shared by policy, value and world model it slows learning (BENCHMARKS.md)."""
     decoupled: bool = True
     """With ``--overlap`` (rollouts acted by weights one update old): recompute the rollout's log-probabilities,
     values and latents under the learner's weights, centre the clip there and weight each sample by its
     probability over the acting weights' (decoupled PPO, Hilton et al. 2021). Off, the stored ones are used
-    and the policy moved ~10x less per update (BENCHMARKS.md, "Overlapped collection")."""
+    and the policy moves far less per update (BENCHMARKS.md, "Overlapped collection")."""
     max_grad_norm: float = 0.5
     value_coef: float = 0.5
     entropy_coef: float = 1e-3

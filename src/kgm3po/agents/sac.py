@@ -24,14 +24,9 @@ Defaults and their sources:
   1,000–10,000).
 * Update-to-data ratio ``utd`` 1/32 gradient steps per env step (SAC: 1). ``update`` stores the T×N
   transitions of a rollout, then runs ``round(utd × T × N)`` gradient steps, carrying the remainder; with the
-  trainer's 8 envs × ``rollout`` 8 that is 2 steps per update. Sized by measurement on the 2-core dev VM,
-  which was shared with a background training job and other processes at the time (load 3.5–5), so the
-  figures are noisy: one gradient step at batch 128 (critic forward / backward through the encoder, two
-  no-grad encoder passes on the next obs, the actor / temperature every 2nd step) took 234–281 ms of CPU time
-  (280–390 ms wall) with camera obs and 300–330 ms CPU (350–650 ms wall) with camera+kg, at
-  ``torch.set_num_threads(1)``; at 2 threads on the busy machine 1.7–2.6 s wall (OpenMP threads spinning
-  against busy cores, see the trainer's ``update_threads``). A 300k-step run at 1/32 is 9,375 gradient steps
-  ≈ 40–50 min, plus ~10 min of env stepping and acting: about an hour. Raise ``utd`` where compute allows.
+  trainer's 8 envs × ``rollout`` 8 that is 2 steps per update. Sized so that a gradient step through the
+  image (and graph) encoder at batch 128 fits a 2-core budget: a 300k-step run at 1/32 is 9,375 gradient
+  steps (the measured cost per step: BENCHMARKS.md, "Baseline agents: cost"). Raise ``utd`` where compute allows.
 * Replay: ``torchrl.data.ReplayBuffer`` on a ``LazyTensorStorage`` of 100k transitions (SAC: 1M). Stored
   compactly: graph node features and the goal embedding in float16, edge masks bit-packed, ``goal_node``
   int16. Bytes per transition (obs and next obs): 52,765 with the graph (84,140 if stored as observed) and

@@ -70,9 +70,9 @@ class PerceptionConfig:
     agree_tolerance: float = 0.015
     """A stored point is seen again when the observed depth is within this (m) of its depth."""
     track_gate: float = 0.01
-    """The moved test runs when the fresh points' median distance to the stored cloud exceeds this (m). At
-    5 mm a pulled drawer was tracked every step instead of every other, but the ICP then ran on nearly every
-    step for resting cubes too (+0.5 ms per step); a held handle now drags its drawer instead."""
+    """The moved test runs when the fresh points' median distance to the stored cloud exceeds this (m). A
+    smaller gate tracks a pulled drawer more often but runs the ICP on resting objects nearly every step; a
+    held handle drags its drawer instead (``hold_*``)."""
     min_points: int = 3
     """Fresh points needed for the moved test, and seen-through points needed to trim a cloud."""
     icp_iterations: int = 3

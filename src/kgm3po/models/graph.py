@@ -7,7 +7,7 @@ is both the simplest and a fast one (about 1.2-1.5 ms for a forward of 16 graphs
 
 Node input (``NodeInput``): the raw feature row mixes metres (centres of ~0.5 m, extents of a few cm), a
 unit-norm 384-d label embedding and 0/1 flags, and one linear layer over that row let the label columns drown
-the geometry (a 5 cm move of the target changed its node state by ~2 %; ~8 % now). So geometry and label are projected
+the geometry. So geometry and label are projected
 apart and summed: centres and extents in units of ``GEOMETRY_UNIT`` (10 cm), each centre also relative to the
 end-effector (slot 0 by the tensor contract, ``kgm3po.knowledge.graph``) — the offset a reaching policy needs
 — and the label scaled to unit variance per column.

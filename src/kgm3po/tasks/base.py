@@ -104,7 +104,7 @@ class ScriptedExpert(Expert):
 
 
 class Task(ABC):
-    """Base class of the five tasks (see each subclass's docstring for Task / Randomisation / Success)."""
+    """Base class of the tasks (see each subclass's docstring for Task / Randomisation / Success)."""
 
     task_id: ClassVar[str]
     """CLI / registry name, e.g. ``pick-cube``; a class that sets it registers itself in ``TASKS``."""

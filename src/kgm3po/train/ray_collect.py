@@ -48,8 +48,7 @@ OBJECT_STORE_BYTES = 256 * 1024**2
 ACTOR_SEED_STRIDE = 1000
 NORMAL_PRIORITY = {"env_vars": {"RAY_worker_niceness": "0"}}
 """The runtime env of our actors and tasks: Ray starts its worker processes at niceness 15, so an actor (and
-the env workers it starts) would yield the cores to the learner and to any other job; measured 10x slower
-imports and set-up beside two training runs."""
+the env workers it starts) would yield the cores to the learner and to any other job."""
 
 
 class _Actor:

@@ -510,7 +510,7 @@ def _weights_only(agent_state: dict[str, Any]) -> dict[str, Any]:
 
 def _acting_only(agent: Any) -> dict[str, Any]:
     """The agent's weights (``_weights_only``) cut to the tensors of ``agent.acting_modules()``, matched by
-    storage (DreamerV3's decoder and critics are not needed to act, and made its export 5.6-9.7 MB)."""
+    storage (DreamerV3's decoder and critics are not needed to act)."""
     acting = {t.data_ptr() for m in agent.acting_modules() for t in m.state_dict().values()}
     return {
         key: {n: t for n, t in value.items() if isinstance(t, torch.Tensor) and t.data_ptr() in acting}
