@@ -16,7 +16,7 @@ from kgm3po.knowledge.boxes import (
     footprint_corners,
     footprint_intersection,
     footprint_intersections,
-    fraction_inside,
+    intersection_volume,
     z_overlap,
 )
 
@@ -162,7 +162,10 @@ def test_footprint_intersection_rotated():
     assert z_overlap(a, unit(z=3.0)) == 0.0
 
 
-def test_fraction_inside():
+def test_intersection_volume_as_a_fraction_of_the_inner_box():
+    def fraction_inside(inner: Box, outer: Box) -> float:
+        return intersection_volume(inner, outer) / inner.volume
+
     outer = Box(np.array([0.0, 0.0, 0.5]), np.array([1.0, 1.0, 1.0]))
     assert fraction_inside(unit(z=0.5, size=0.5), outer) == pytest.approx(1.0)
     assert fraction_inside(unit(z=1.0, size=0.5), outer) == pytest.approx(0.5)  # top half above the rim

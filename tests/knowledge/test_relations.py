@@ -5,6 +5,8 @@ World = robot base frame: smaller x is nearer the robot ("in front"), +y is the 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import pytest
 
@@ -13,7 +15,6 @@ from kgm3po.knowledge.relations import (
     RELATIONS,
     RelationConfig,
     compute_relations,
-    edge_list,
     relation_index,
 )
 
@@ -21,6 +22,17 @@ CFG = RelationConfig()
 INVERSE = {"on": "under", "inside": "contains", "in_front_of": "behind", "left_of": "right_of", "near": "near"}
 INVERSE.update({v: k for k, v in INVERSE.items()})
 CUBE = 0.04
+
+
+def edge_list(edges: np.ndarray, names: Sequence[str] | None = None) -> list[tuple[int, str, int]]:
+    """Every True entry of ``edges[r, i, j]`` as ``(i, names[r], j)``, relation by relation, then by i and j.
+
+    ``names`` are the relation names of the first axis (default ``RELATIONS``).
+    """
+    names = RELATIONS if names is None else tuple(names)
+    if edges.ndim != 3 or edges.shape[0] != len(names):
+        raise ValueError(f"edges must be [{len(names)}, n, n] for {len(names)} relation names, got {edges.shape}")
+    return [(int(i), names[r], int(j)) for r, i, j in np.argwhere(edges)]
 
 
 def table() -> Box:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kgm3po.sim.rendering import Renderer, backproject, camera_pose, intrinsics
+from kgm3po.sim.rendering import Renderer, camera_pose, intrinsics
 from kgm3po.sim.scene import SCAN_CAMERAS, WRIST_CAMERA
 
 
@@ -16,6 +16,18 @@ def box_surface_distance(points: np.ndarray, centre: np.ndarray, rot: np.ndarray
     outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
     inside = np.minimum(np.max(q, axis=1), 0.0)
     return np.abs(outside + inside)
+
+
+def _backproject(depth: np.ndarray, K: np.ndarray, pose: np.ndarray, pixels: np.ndarray | None = None) -> np.ndarray:
+    """World points (N, 3) of the given (N, 2) ``[u, v]`` pixels, or of every pixel when ``pixels`` is None."""
+    if pixels is None:
+        v, u = np.indices(depth.shape)
+        u, v = u.ravel(), v.ravel()
+    else:
+        u, v = pixels[:, 0], pixels[:, 1]
+    d = depth[v, u].astype(np.float64)
+    pts = np.stack([(u - K[0, 2]) * d / K[0, 0], (v - K[1, 2]) * d / K[1, 1], d], axis=1)
+    return pts @ pose[:3, :3].T + pose[:3, 3]
 
 
 @pytest.mark.parametrize("camera", [WRIST_CAMERA, *SCAN_CAMERAS])
@@ -35,7 +47,7 @@ def test_depth_backprojects_onto_cube_surfaces(camera_env, camera, mode):
         if len(u) < 3:
             continue
         seen += 1
-        pts = backproject(frame.depth, K, pose, np.stack([u, v], axis=1))
+        pts = _backproject(frame.depth, K, pose, np.stack([u, v], axis=1))
         geom = sim.model.geom(name).id
         dist = box_surface_distance(
             pts, sim.data.geom_xpos[geom], sim.data.geom_xmat[geom].reshape(3, 3), sim.model.geom_size[geom]

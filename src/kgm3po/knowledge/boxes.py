@@ -198,12 +198,6 @@ def box_iou(a: Box, b: Box) -> float:
     return inter / union if union > 0.0 else 0.0
 
 
-def fraction_inside(inner: Box, outer: Box) -> float:
-    """Fraction of ``inner``'s volume that lies inside ``outer`` (0 for a zero-volume ``inner``)."""
-    vol = inner.volume
-    return intersection_volume(inner, outer) / vol if vol > 0.0 else 0.0
-
-
 # Eight directions 45 degrees apart, counter-clockwise: the extreme points along them span an octagon.
 _OCTANTS = np.array([[1.0, 1.0, 0.0, -1.0, -1.0, -1.0, 0.0, 1.0], [0.0, 1.0, 1.0, 1.0, 0.0, -1.0, -1.0, -1.0]])
 _NEXT = np.array([1, 2, 3, 4, 5, 6, 7, 0])

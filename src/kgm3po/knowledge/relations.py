@@ -61,17 +61,6 @@ def relation_index(name: str) -> int:
         raise ValueError(f"unknown relation {name!r}; valid: {', '.join(RELATIONS)}") from None
 
 
-def edge_list(edges: np.ndarray, names: Sequence[str] | None = None) -> list[tuple[int, str, int]]:
-    """Every True entry of ``edges[r, i, j]`` as ``(i, names[r], j)``, relation by relation, then by i and j.
-
-    ``names`` are the relation names of the first axis (default ``RELATIONS``).
-    """
-    names = RELATIONS if names is None else tuple(names)
-    if edges.ndim != 3 or edges.shape[0] != len(names):
-        raise ValueError(f"edges must be [{len(names)}, n, n] for {len(names)} relation names, got {edges.shape}")
-    return [(int(i), names[r], int(j)) for r, i, j in np.argwhere(edges)]
-
-
 def compute_relations(
     boxes: Sequence[Box],
     containers: np.ndarray,

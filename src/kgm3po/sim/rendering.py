@@ -65,18 +65,6 @@ def camera_pose(data: mujoco.MjData, camera: int) -> np.ndarray:
     return pose
 
 
-def backproject(depth: np.ndarray, K: np.ndarray, pose: np.ndarray, pixels: np.ndarray | None = None) -> np.ndarray:
-    """World points (N, 3) of the given (N, 2) ``[u, v]`` pixels, or of every pixel when ``pixels`` is None."""
-    if pixels is None:
-        v, u = np.indices(depth.shape)
-        u, v = u.ravel(), v.ravel()
-    else:
-        u, v = pixels[:, 0], pixels[:, 1]
-    d = depth[v, u].astype(np.float64)
-    pts = np.stack([(u - K[0, 2]) * d / K[0, 0], (v - K[1, 2]) * d / K[1, 1], d], axis=1)
-    return pts @ pose[:3, :3].T + pose[:3, 3]
-
-
 class Renderer:
     """Offscreen renderer for one model at one resolution and render mode."""
 
