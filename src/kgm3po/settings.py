@@ -15,7 +15,7 @@ import functools
 import json
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 Bounds = dict[str, tuple[float | None, float | None]]
@@ -24,6 +24,13 @@ Bounds = dict[str, tuple[float | None, float | None]]
 
 class SettingError(ValueError):
     """A setting that does not exist, or a value of the wrong type or out of range (one line)."""
+
+
+def unknown(what: str, name: object, valid: Iterable[object], plural: str | None = None) -> SettingError:
+    """The one-line error for a name that is none of ``valid``: ``unknown <what> <name>; valid <plural>: a, b``
+    (``plural`` defaults to ``what`` + "s"; "" gives ``valid: a, b``). Raise it: ``raise unknown(...)``."""
+    noun = f"{what}s" if plural is None else plural
+    return SettingError(f"unknown {what} {name!r}; valid{' ' + noun if noun else ''}: {', '.join(map(str, valid))}")
 
 
 def parse_value(raw: str) -> Any:

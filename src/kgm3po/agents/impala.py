@@ -42,7 +42,7 @@ from kgm3po.agents.base import AgentConfig
 from kgm3po.agents.common import gaussian_entropy, gaussian_log_prob
 from kgm3po.agents.returns import vtrace
 from kgm3po.agents.rollout import Rollout, flatten, next_step
-from kgm3po.settings import Bounds
+from kgm3po.settings import Bounds, unknown
 
 OPTIMIZERS = ("rmsprop", "adam")
 
@@ -114,7 +114,7 @@ class IMPALAConfig(AgentConfig):
                 f"impala setting learner_batch must be in 0..actors={self.actors}, got {self.learner_batch}"
             )
         if self.optimizer not in OPTIMIZERS:
-            raise ValueError(f"unknown impala optimizer {self.optimizer!r}; valid: {', '.join(OPTIMIZERS)}")
+            raise unknown("impala optimizer", self.optimizer, OPTIMIZERS, "")
 
     @property
     def batch(self) -> int:

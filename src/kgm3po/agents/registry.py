@@ -13,7 +13,7 @@ from typing import Any
 import gymnasium as gym
 
 from kgm3po.envs.manip_env import OBS_MODES
-from kgm3po.settings import override
+from kgm3po.settings import override, unknown
 
 
 @dataclass(frozen=True)
@@ -49,9 +49,9 @@ def agent_obs(name: str, obs: str | None = None) -> str:
     """The observation mode an agent trains on: ``kg-m3po`` implies ``camera+kg``, ``m3po`` ``camera``;
     the baselines take ``obs`` (default ``camera``)."""
     if name not in AGENTS:
-        raise ValueError(f"unknown agent {name!r}; valid agents: {', '.join(AGENTS)}")
+        raise unknown("agent", name, AGENTS)
     if obs is not None and obs not in OBS_MODES:
-        raise ValueError(f"unknown obs mode {obs!r}; valid: {', '.join(OBS_MODES)}")
+        raise unknown("obs mode", obs, OBS_MODES, "")
     fixed = AGENTS[name].obs
     if fixed is not None:
         if obs is not None and obs != fixed:

@@ -20,6 +20,7 @@ from torch import nn
 from kgm3po.agents.common import SimNorm, TwoHot, mlp
 from kgm3po.agents.rollout import flatten
 from kgm3po.models import EncoderConfig, ObservationEncoder
+from kgm3po.settings import unknown
 
 
 @dataclass(frozen=True)
@@ -45,7 +46,7 @@ MODEL_SIZES = {
 
 def model_size(name: str) -> ModelSize:
     if name not in MODEL_SIZES:
-        raise ValueError(f"unknown model size {name!r}; valid sizes: {', '.join(MODEL_SIZES)}")
+        raise unknown("model size", name, MODEL_SIZES, "sizes")
     return MODEL_SIZES[name]
 
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from kgm3po.envs.extensions import World, observation_extension
 from kgm3po.envs.language import EMBED_DIM, embed
+from kgm3po.settings import unknown
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.controller import ControllerConfig, set_home
 from kgm3po.sim.rendering import RENDER_MODES
@@ -31,7 +32,7 @@ PROPRIO_DIM = 2 * MAX_ARM_DOF + 3 + 4 + 1
 def check_choice(kind: str, value: str, valid: tuple[str, ...] | list[str]) -> None:
     """One-line ``ValueError`` naming the bad value and the valid ones."""
     if value not in valid:
-        raise ValueError(f"unknown {kind} {value!r}; valid {kind}s: {', '.join(valid)}")
+        raise unknown(kind, value, valid)
 
 
 class ManipulationEnv(gym.Env):
@@ -74,7 +75,7 @@ class ManipulationEnv(gym.Env):
         check_choice("obs mode", obs_mode, OBS_MODES)
         check_choice("render mode", render_quality, RENDER_MODES)
         if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"unknown render_mode {render_mode!r}; valid: rgb_array")
+            raise unknown("render_mode", render_mode, ["rgb_array"], "")
         if not 16 <= image_size <= 512:
             raise ValueError(f"image_size {image_size} out of range; allowed 16..512")
         cls = task_class(task)

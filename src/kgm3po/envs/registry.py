@@ -6,6 +6,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from kgm3po.settings import unknown
 from kgm3po.sim.robots import ROBOTS
 from kgm3po.tasks import TASKS, task_class
 
@@ -15,7 +16,7 @@ ENTRY_POINT = "kgm3po.envs.manip_env:ManipulationEnv"
 
 def env_id(task: str, robot: str) -> str:
     if robot not in ROBOTS:
-        raise ValueError(f"unknown robot {robot!r}; valid robots: {', '.join(ROBOTS)}")
+        raise unknown("robot", robot, ROBOTS)
     return f"kgm3po/{task_class(task).env_name}-{ROBOT_NAMES[robot]}-v0"
 
 

@@ -11,6 +11,7 @@ from tqdm import tqdm
 
 from kgm3po.envs.manip_env import ManipulationEnv
 from kgm3po.envs.registry import env_id, make_env
+from kgm3po.settings import unknown
 
 POLICIES = ("expert", "random")
 
@@ -46,7 +47,7 @@ def policy_fn(env: ManipulationEnv, policy: str, seed: int) -> tuple[Callable[[]
     if policy == "random":
         rng = np.random.default_rng(seed)
         return (lambda: rng.uniform(-1.0, 1.0, 7)), (lambda: None)
-    raise ValueError(f"unknown policy {policy!r}; valid policies: {', '.join(POLICIES)}")
+    raise unknown("policy", policy, POLICIES, "policies")
 
 
 @dataclass

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 import numpy as np
 
 from kgm3po.envs import language
+from kgm3po.settings import unknown
 
 if TYPE_CHECKING:
     import torch
@@ -187,5 +188,5 @@ def make_embedder(name: str = "sentence", **kwargs: Any) -> Embedder:
     """Build a registered embedder by name, e.g. ``make_embedder("clip", path="~/models/clip-vit-b32")``."""
     factory = EMBEDDERS.get(name)
     if factory is None:
-        raise ValueError(f"unknown embedder {name!r}; valid names: {', '.join(sorted(EMBEDDERS))}")
+        raise unknown("embedder", name, sorted(EMBEDDERS), "names")
     return factory(**kwargs)

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kgm3po.settings import unknown
+
 
 @dataclass(frozen=True)
 class NoiseConfig:
@@ -38,7 +40,7 @@ NOISE_PRESETS: dict[str, NoiseConfig] = {
 
 def noise_preset(name: str) -> NoiseConfig:
     if name not in NOISE_PRESETS:
-        raise ValueError(f"unknown graph noise preset {name!r}; valid presets: {', '.join(NOISE_PRESETS)}")
+        raise unknown("graph noise preset", name, NOISE_PRESETS, "presets")
     return NOISE_PRESETS[name]
 
 

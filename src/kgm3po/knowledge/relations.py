@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kgm3po.knowledge.boxes import Box, aabb_half_extents, footprint_intersections, stack_boxes
+from kgm3po.settings import unknown
 
 RELATIONS: tuple[str, ...] = (
     "on",
@@ -58,7 +59,7 @@ def relation_index(name: str) -> int:
     try:
         return RELATIONS.index(name)
     except ValueError:
-        raise ValueError(f"unknown relation {name!r}; valid: {', '.join(RELATIONS)}") from None
+        raise unknown("relation", name, RELATIONS, "") from None
 
 
 def compute_relations(

@@ -22,6 +22,7 @@ from kgm3po.envs.extensions import World
 from kgm3po.knowledge.amodal import complete
 from kgm3po.knowledge.boxes import Box, fit_box
 from kgm3po.knowledge.perception import PointFusion, View
+from kgm3po.settings import unknown
 from kgm3po.sim.rendering import Frame, camera_pose, intrinsics
 from kgm3po.sim.scene import SCAN_CAMERAS, WRIST_CAMERA
 
@@ -292,5 +293,5 @@ def register_source(name: str, cls: type[GraphSource]) -> None:
 
 def make_source(name: str, world: World, cfg: Any) -> GraphSource:
     if name not in GRAPH_SOURCES:
-        raise ValueError(f"unknown graph source {name!r}; valid sources: {', '.join(GRAPH_SOURCES)}")
+        raise unknown("graph source", name, GRAPH_SOURCES, "sources")
     return GRAPH_SOURCES[name](world, cfg)

@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
+from kgm3po.settings import unknown
+
 
 @dataclass(frozen=True)
 class EncoderConfig:
@@ -65,12 +67,12 @@ def encoder_config(name_or_cfg: str | EncoderConfig | dict[str, Any] | None = No
         return name_or_cfg
     if isinstance(name_or_cfg, str):
         if name_or_cfg not in ENCODER_PRESETS:
-            raise ValueError(f"unknown encoder preset {name_or_cfg!r}; valid: {', '.join(ENCODER_PRESETS)}")
+            raise unknown("encoder preset", name_or_cfg, ENCODER_PRESETS, "")
         return ENCODER_PRESETS[name_or_cfg]
     if isinstance(name_or_cfg, dict):
         names = {f.name for f in fields(EncoderConfig)}
-        unknown = sorted(set(name_or_cfg) - names)
-        if unknown:
-            raise ValueError(f"unknown encoder setting(s) {', '.join(unknown)}; valid: {', '.join(sorted(names))}")
+        extra = sorted(set(name_or_cfg) - names)
+        if extra:
+            raise ValueError(f"unknown encoder setting(s) {', '.join(extra)}; valid: {', '.join(sorted(names))}")
         return replace(ENCODER_PRESETS["default"], **name_or_cfg)
     raise ValueError(f"encoder config must be a preset name, EncoderConfig or dict, got {type(name_or_cfg).__name__}")

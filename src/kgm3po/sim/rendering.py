@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from kgm3po.settings import unknown
 from kgm3po.sim.gl import gl_context
 
 _LIVE: weakref.WeakSet[Renderer] = weakref.WeakSet()
@@ -78,7 +79,7 @@ class Renderer:
         occluder: int = -1,
     ) -> None:
         if mode not in RENDER_MODES:
-            raise ValueError(f"unknown render mode {mode!r}; valid modes: {', '.join(RENDER_MODES)}")
+            raise unknown("render mode", mode, RENDER_MODES, "modes")
         self.model, self.width, self.height, self.mode = model, width, height, mode
         self.geom_instance = geom_instance
         self.occluder = occluder
@@ -138,7 +139,7 @@ class Renderer:
         ``"objects"``, see the module docstring) takes a second."""
         seg_mode = "full" if segmentation is True else segmentation or None
         if seg_mode is not None and seg_mode not in SEGMENTATION_MODES:
-            raise ValueError(f"unknown segmentation mode {seg_mode!r}; valid: {', '.join(SEGMENTATION_MODES)}")
+            raise unknown("segmentation mode", seg_mode, SEGMENTATION_MODES, "")
         self._gl.make_current()
         self._cam.fixedcamid = camera
         mujoco.mjv_updateScene(self.model, data, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene)

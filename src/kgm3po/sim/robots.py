@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import mujoco
 
+from kgm3po.settings import unknown
 from kgm3po.sim import assets
 
 VISUAL_GROUP = 2
@@ -240,5 +241,5 @@ ROBOTS = {"franka": franka_spec, "ur5e": ur5e_spec}
 def robot_spec(name: str) -> tuple[mujoco.MjSpec, RobotInfo]:
     """Build the named robot; raises ``ValueError`` listing the valid names."""
     if name not in ROBOTS:
-        raise ValueError(f"unknown robot {name!r}; valid robots: {', '.join(ROBOTS)}")
+        raise unknown("robot", name, ROBOTS)
     return ROBOTS[name]()

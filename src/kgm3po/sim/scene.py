@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, replace
 import mujoco
 import numpy as np
 
+from kgm3po.settings import unknown
 from kgm3po.sim.geometry import look_at, mat_to_quat, quat_mul, quat_to_mat
 from kgm3po.sim.robots import ROBOT_PREFIX, RobotInfo, robot_spec
 
@@ -200,7 +201,7 @@ class SceneBuilder:
         """A registered object body: ``free`` (a free joint), ``fixture`` (mocap: placed by the task, never
         pushed), ``part`` (a child of ``parent``, e.g. a drawer or a handle, joints added by the caller)."""
         if kind not in ("free", "fixture", "part"):
-            raise ValueError(f"unknown body kind {kind!r}; valid kinds: free, fixture, part")
+            raise unknown("body kind", kind, ("free", "fixture", "part"), "kinds")
         holder = parent if kind == "part" else self.spec.worldbody
         if holder is None:
             raise ValueError("a part needs a parent body")

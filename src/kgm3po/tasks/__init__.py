@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from kgm3po.settings import unknown
 from kgm3po.tasks import open_cabinet, pick_cube, pick_place, po_pick, po_pick_place, shell_pick  # noqa: F401
 from kgm3po.tasks.base import SPLITS, Expert, Task, TaskConfig
 from kgm3po.tasks.base import TASKS as _REGISTERED
@@ -16,7 +17,7 @@ TASK_ORDER = tuple(TASKS)
 def task_class(name: str) -> type[Task]:
     """The task registered under ``name``; raises ``ValueError`` listing the valid names."""
     if name not in TASKS:
-        raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(TASKS)}")
+        raise unknown("task", name, TASKS)
     return TASKS[name]
 
 

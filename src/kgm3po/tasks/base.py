@@ -15,6 +15,7 @@ from typing import Any, ClassVar
 import mujoco
 import numpy as np
 
+from kgm3po.settings import unknown
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.geometry import yaw_quat
 from kgm3po.sim.scene import DOWN_QUAT, SceneBuilder
@@ -55,7 +56,7 @@ class TaskConfig:
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
-            raise ValueError(f"unknown split {self.split!r}; valid splits: {', '.join(SPLITS)}")
+            raise unknown("split", self.split, SPLITS)
 
 
 class Expert(ABC):

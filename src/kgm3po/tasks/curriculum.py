@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from kgm3po.settings import unknown
+
 PRESETS = ("none", "default", "expert-starts")
 
 
@@ -116,7 +118,7 @@ on (the ``expert-starts`` preset: ``default`` plus this term)."""
 
 def preset_terms(preset: str) -> list[CurriculumTerm]:
     if preset not in PRESETS:
-        raise ValueError(f"unknown curriculum preset {preset!r}; valid presets: {', '.join(PRESETS)}")
+        raise unknown("curriculum preset", preset, PRESETS, "presets")
     if preset == "none":
         return []
     return default_terms() + ([EXPERT_STARTS] if preset == "expert-starts" else [])

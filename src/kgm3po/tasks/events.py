@@ -21,6 +21,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from kgm3po.settings import unknown
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.geometry import axis_angle_to_quat, quat_mul
 
@@ -278,5 +279,5 @@ class EventManager:
 
 def preset_terms(preset: str) -> list[EventTerm]:
     if preset not in PRESETS:
-        raise ValueError(f"unknown randomisation preset {preset!r}; valid presets: {', '.join(PRESETS)}")
+        raise unknown("randomisation preset", preset, PRESETS, "presets")
     return [] if preset == "none" else default_terms()

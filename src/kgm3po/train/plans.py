@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from kgm3po.settings import unknown
 from kgm3po.tasks import TASK_ORDER, task_class
 
 PO_TASKS = tuple(t for t in TASK_ORDER if task_class(t).partially_observable)
@@ -184,18 +185,18 @@ def grid(
 ) -> list[RunSpec]:
     """The runs of ``plan`` at ``budget``: seeds ``0..seeds-1``, filtered by ``tasks`` and agent names."""
     if plan not in PLANS:
-        raise ValueError(f"unknown plan {plan!r}; valid plans: {', '.join(PLANS)}")
+        raise unknown("plan", plan, PLANS)
     if budget not in BUDGETS:
-        raise ValueError(f"unknown budget {budget!r}; valid budgets: {', '.join(BUDGETS)}")
+        raise unknown("budget", budget, BUDGETS)
     if seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {seeds}")
     p, b = PLANS[plan], BUDGETS[budget]
     for name in agents or []:
         if name not in {a for a, _ in ALL_PAIRS}:
-            raise ValueError(f"unknown agent {name!r}; valid agents: {', '.join(dict(ALL_PAIRS))}")
+            raise unknown("agent", name, dict(ALL_PAIRS))
     for name in tasks or []:
         if name not in (*TASK_ORDER, "all"):
-            raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(TASK_ORDER)}")
+            raise unknown("task", name, TASK_ORDER)
     steps = b.multi_task_steps if p.tasks == ("all",) else b.steps
     if p.cost:
         steps = max(int(b.steps * b.cost_fraction), b.num_envs * 8)

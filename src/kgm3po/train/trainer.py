@@ -33,7 +33,7 @@ from kgm3po.envs.registry import make_env
 from kgm3po.envs.resources import check_fits
 from kgm3po.knowledge.config import KGConfig, kg_config
 from kgm3po.provenance import provenance
-from kgm3po.settings import Bounds, validate
+from kgm3po.settings import Bounds, unknown, validate
 from kgm3po.tasks import SPLITS, TASK_ORDER, task_class
 from kgm3po.tasks.curriculum import describe, preset_terms, without_pinned
 from kgm3po.train.checkpoint import CheckpointManager, capture_rng, load_checkpoint, restore_rng, save_checkpoint
@@ -86,7 +86,7 @@ def training_reward_weights(gamma: float, tasks: list[str], shaping: str = "leve
     grasp while it lasts and take it back at a release, and a release is how a place ends (BENCHMARKS.md,
     "Where runs get stuck"); the potential difference and ``proximity`` keep the reach signal."""
     if shaping not in SHAPINGS:
-        raise ValueError(f"unknown shaping {shaping!r}; valid shapings: {', '.join(SHAPINGS)}")
+        raise unknown("shaping", shaping, SHAPINGS)
     success = min(t.weight for task in tasks for t in task_class(task)().reward_terms() if t.name == "success")
     w = round(LEVEL_SHARE * success * (1.0 - gamma) / 2, 6)
     if shaping == "staged":
@@ -171,7 +171,7 @@ class TrainConfig:
             valid = f"{needed}..{len(TASK_ORDER)}"
             raise ValueError(f"task_slots must be in {valid} for task {self.task}, got {self.task_slots}")
         if self.split not in SPLITS:
-            raise ValueError(f"unknown split {self.split!r}; valid splits: {', '.join(SPLITS)}")
+            raise unknown("split", self.split, SPLITS)
         self.obs = agent_obs(self.agent, self.obs or None)
         settings = self.agent_settings  # bad settings fail before a run dir exists
         if self.kg:
@@ -182,9 +182,9 @@ class TrainConfig:
         self.reward_weights = {**shaped, **self.reward_weights}
         for task in self.tasks:
             terms = [t.name for t in task_class(task)().reward_terms()]
-            unknown = sorted(set(self.reward_weights) - set(terms))
-            if unknown:
-                raise ValueError(f"unknown reward term(s) {', '.join(unknown)} for {task}; terms: {', '.join(terms)}")
+            extra = sorted(set(self.reward_weights) - set(terms))
+            if extra:
+                raise ValueError(f"unknown reward term(s) {', '.join(extra)} for {task}; terms: {', '.join(terms)}")
         actors = getattr(settings, "actors", 0)
         if actors and self.num_envs % actors:
             raise ValueError(f"--num-envs {self.num_envs} must be a multiple of the {actors} IMPALA actors")
