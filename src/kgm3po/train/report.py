@@ -337,12 +337,12 @@ def controls_table(runs: list[Run]) -> Table:
     """Per control task and robot, each control's success and final score (mean [95 % CI], n seeds): what the
     graph's memory, its updates, its edges and its training each add (docs/architecture.md §5)."""
     rows = []
+    clean = [r for r in runs if r.noise in ("", "clean")]  # the noise ablation has its own table
     for task in CONTROL_TASKS:
         for robot in sorted({r.robot for r in runs}) or ["franka"]:
             for agent, obs, extra, removes in CONTROLS:
-                want = ", ".join(p for p in (frozen_variant(agent, task), extra) if p)
-                cell = [r for r in runs if (r.agent, r.obs, r.task, r.robot, r.noise in ("", "clean"), r.variant)
-                        == (agent, obs, task, robot, True, want)]  # fmt: skip
+                key = (agent, obs, task, robot, ", ".join(p for p in (frozen_variant(agent, task), extra) if p))
+                cell = [r for r in clean if (r.agent, r.obs, r.task, r.robot, r.variant) == key]
                 succ, fin = _task_stat(cell, task, "success"), _task_stat(cell, task, "final_score")
                 label = f"{agent} [{extra}]" if extra else agent
                 rows.append([task, robot, label, removes, _fmt(mean_ci(succ) if succ else None, len(succ)),
