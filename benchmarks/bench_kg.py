@@ -22,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-TASKS = ("pick-cube", "pick-place", "open-cabinet", "po-pick", "po-pick-place")
+TASKS = ("pick-cube", "pick-place", "open-cabinet", "po-pick", "po-pick-place", "shell-pick")
 
 
 def cli(*args: str) -> dict:

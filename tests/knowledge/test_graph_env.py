@@ -174,6 +174,52 @@ def test_a_cover_that_slips_in_the_grasp_stays_held_and_lands_where_it_is():
     assert np.linalg.norm(env.kg.graph.node("cover").box.centre - truth) < 0.01
 
 
+def _expert_episode(task: str, seed: int, steps: int, kg: dict | None = None):
+    """The env after ``steps`` steps of the scripted expert from reset ``seed``, as ``kgm3po graph-eval`` runs
+    it, with the ground-truth graph beside it."""
+    from kgm3po.eval.graph_quality import reference_graph
+    from kgm3po.eval.rollouts import policy_fn
+
+    env = make_env(task, "franka", obs_mode="camera+kg", kg=kg)
+    act, on_reset = policy_fn(env, "expert", 0)
+    env.reset(seed=seed)
+    on_reset()
+    ref = reference_graph(env)
+    ref.reset(env.kg.last_frame, np.random.default_rng(seed))
+    for _ in range(steps):
+        env.step(act())
+        ref.step(env.kg.last_frame)
+    return env, ref
+
+
+@pytest.mark.parametrize("kg", [None, {"perception.stale_share": 2.0}], ids=["default", "no-stale-rule"])
+def test_a_cube_knocked_away_unseen_is_not_fused_at_two_places(kg):
+    """po-pick-place, seed 19: the arm knocks cube_1 10 cm while it is out of view; the wrist then sees through
+    where it stood (half its cloud gone) and, at the next refresh, one fresh point of it far away. That point
+    waits for the tracker (the cloud is stale), which relocates the cube a step later: refitted at the next
+    refresh, its box is a cube's. Without the rule the two positions fuse into one box 16 cm long."""
+    env, ref = _expert_episode("po-pick-place", 19, 31, kg)
+    extent = env.kg.source.fitted["cube_1"].extent
+    error = np.linalg.norm(env.kg.graph.node("cube_1").box.centre - ref.graph.node("cube_1").box.centre)
+    env.close()
+    if kg is None:
+        assert extent.max() < 0.07 and error < 0.025
+    else:
+        assert extent.max() > 0.1
+
+
+@pytest.mark.parametrize("kg", [None, {"perception.extents_slack": 1.0}], ids=["default", "no-slack-rule"])
+def test_a_patch_of_a_resting_cover_does_not_move_it(kg):
+    """po-pick-place, seed 16, step 20: the wrist sees only a 3 x 1 cm patch at the foot of the set-down
+    cover. Aligning that patch's top with the cover's top explains it (it lands on the top face), but the
+    cover did not move: with the x-y slack rule the extents shift is not tried and the cover stays put.
+    Without it the cover sinks 9 cm into the table."""
+    env, ref = _expert_episode("po-pick-place", 16, 20, kg)
+    error = np.linalg.norm(env.kg.graph.node("cover").box.centre - ref.graph.node("cover").box.centre)
+    env.close()
+    assert (error < 0.015) == (kg is None)
+
+
 def test_a_static_graph_keeps_the_reset_build_and_no_relations_means_no_edges():
     """The ablations of ``KGConfig``: ``updates=static`` leaves every object node as the reset built it while
     the lifted cube moves (the gripper's node still follows the arm); ``relations=none`` gives no edge."""

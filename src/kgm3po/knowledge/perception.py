@@ -9,9 +9,12 @@ Dynamic objects (``movable`` affordance) are tracked every step by a moved-objec
 - *centre moved*: the fresh points of the object are aligned to its stored cloud by a translation-only ICP
   (skipped when they already lie on it); an offset above ``move_threshold`` that explains the fresh points
   flags the object and shifts its cloud (a rigid-translation update); when the object jumped beyond the
-  ICP's reach, the offset is taken between the tops of the fresh and stored extents;
+  ICP's reach, the offset is taken between the tops of the fresh and stored extents (not for a small patch of
+  a large object, which would align anywhere along its face);
 - *seen through*: stored points that project onto pixels whose observed depth lies clearly behind them are
   free space now; they are deleted and the object is flagged.
+- a cloud that lost most of its points so (the object left unseen, e.g. knocked away) is *stale*: full
+  fusion adds nothing to it until the tracker finds the object again, so two positions never mix.
 
 A detection without an instance id (a user's own detector) is associated with an existing object by 3-D box
 overlap plus label-embedding similarity (``associate``), or starts a new object.
@@ -69,10 +72,16 @@ class PerceptionConfig:
     """A stored point is free space when the observed depth exceeds its depth by this (m) + 2 % of depth."""
     agree_tolerance: float = 0.015
     """A stored point is seen again when the observed depth is within this (m) of its depth."""
+    stale_share: float = 0.5
+    """A cloud that loses at least this share of its points to one see-through trim (the object left them,
+    unseen) is stale until found again: full fusion adds nothing to it meanwhile (``ObjectCloud.stale``)."""
     track_gate: float = 0.01
     """The moved test runs when the fresh points' median distance to the stored cloud exceeds this (m). A
     smaller gate tracks a pulled drawer more often but runs the ICP on resting objects nearly every step; a
     held handle drags its drawer instead (``hold_*``)."""
+    extents_slack: float = 0.06
+    """The extents shift is not tried when the stored cloud spans more than this (m) beyond the fresh points
+    in both x and y: a small patch of a large face slides along it with no residual."""
     min_points: int = 3
     """Fresh points needed for the moved test, and seen-through points needed to trim a cloud."""
     icp_iterations: int = 3
@@ -131,6 +140,10 @@ class ObjectCloud:
     fitted_size: int = 0
     shifted: bool = False
     """Moved or trimmed since the last fit."""
+    stale: bool = False
+    """Mostly seen through (the object left, e.g. knocked away out of view) and not found again yet: full
+    fusion adds no points to it until the tracker relocates it or a fresh view lies on what is left, so that
+    points of two positions never mix."""
 
     def __len__(self) -> int:
         return len(self.keys)
@@ -267,7 +280,9 @@ class PointFusion:
             return Fused(pixels)
         starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
         for s, e in zip(starts, np.r_[starts[1:], len(owner)], strict=True):
-            self.clouds.setdefault(int(owner[s]), ObjectCloud()).add(keys[s:e], pts[s:e])
+            cloud = self.clouds.setdefault(int(owner[s]), ObjectCloud())
+            if not cloud.stale:
+                cloud.add(keys[s:e], pts[s:e])
         return Fused(pixels)
 
     # ---------------------------------------------------------------- per-step tracking
@@ -291,9 +306,10 @@ class PointFusion:
             )
         return self._packed[1], self._packed[2]
 
-    def track(self, view: View, ids: set[int]) -> Fused:
+    def track(self, view: View, ids: set[int], carried: frozenset[int] = frozenset()) -> Fused:
         """Moved-object detection for the clouds of ``ids`` against one view (see the module docstring);
-        moved clouds are shifted and get the fresh points. This runs every step."""
+        moved clouds are shifted and get the fresh points. ``carried``: objects whose motion this step is known
+        from elsewhere (held, ``shift``); a trim never makes them stale. This runs every step."""
         cfg = self.cfg
         pixels, owner, fresh, keys = self._fresh(view, ids)
         out = Fused(pixels)
@@ -309,15 +325,19 @@ class PointFusion:
             if n_fresh[j] >= cfg.min_points and d0[j] > cfg.track_gate:  # not lying on the stored cloud: moved?
                 mine = owner == i
                 offset = self._offset(i, fresh[mine], float(d0[j]), gone[i])
+            elif n_fresh[j] >= cfg.min_points:  # seen again where it is stored
+                cloud.stale = False
             if offset is not None:
                 cloud.translate(offset, cfg.voxel)
                 cloud.add(keys[mine], fresh[mine])
-                cloud.shifted = True
+                cloud.shifted, cloud.stale = True, False
                 out.offsets[i] = offset
                 out.moved.add(i)
             elif gone[i].sum() >= cfg.min_points:
+                lost = gone[i].sum() >= cfg.stale_share * len(cloud)
                 cloud.keep(~gone[i])
                 cloud.shifted = True
+                cloud.stale = cloud.stale or (lost and i not in carried)
                 out.moved.add(i)
         return out
 
@@ -362,6 +382,8 @@ class PointFusion:
         flo, fhi = fresh.min(axis=0), fresh.max(axis=0)
         extents = np.r_[0.5 * (flo[:2] + fhi[:2] - lo[:2] - hi[:2]), fhi[2] - hi[2]]
         residual = [float(np.median(nn_distances(fresh - c, stored)[0])) for c in (icp, extents)]
+        if np.all((hi[:2] - lo[:2]) - (fhi[:2] - flo[:2]) > cfg.extents_slack):
+            residual[1] = np.inf  # a patch of a face aligns anywhere along it: no extents shift
         best = int(np.argmin(residual))
         offset = (icp, extents)[best]
         if np.linalg.norm(offset) <= cfg.move_threshold:

@@ -186,6 +186,7 @@ class PerceptionSource(GraphSource):
         tool = self._tool()
         carried = tool - self.tool
         self.tool = tool
+        known: set[int] = set()
         if np.linalg.norm(carried) > 1e-4:  # held objects move with the hand; the tracker then refines them
             held = self.held = self._held(tool - carried)
             if held is not None:
@@ -194,10 +195,11 @@ class PerceptionSource(GraphSource):
                     base, axis = self.mounts[held]
                     moves.append((base, axis * float(carried @ axis)))
                 for name, offset in moves:
+                    known.add(self.ids[name])
                     self.fusion.shift(self.ids[name], offset)
                     self._follow(name, offset)
                     self.beliefs[name].moved = True
-        fused = self.fusion.track(view, self.movable)
+        fused = self.fusion.track(view, self.movable, frozenset(known))
         for i, offset in fused.offsets.items():  # follow moved objects at once; refit at the refresh
             self._follow(self.instances[i], offset)
         for i in fused.moved:
