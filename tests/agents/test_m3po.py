@@ -9,7 +9,7 @@ import torch
 from kgm3po.agents import make_agent
 from kgm3po.agents.common import TwoHot, gaussian_log_prob
 from kgm3po.agents.m3po import M3POConfig
-from kgm3po.agents.planner import PlannerConfig, plan
+from kgm3po.agents.planner import PlannerConfig, mppi
 from kgm3po.agents.returns import gae
 from kgm3po.models import obs_to_torch
 from tests.agents.helpers import collect, gradient_reach
@@ -96,7 +96,7 @@ def test_planner_actions_are_bounded_and_prefer_reward(kg_venv):
         return (a * target).sum(-1)
 
     agent.model.reward = reward
-    a = plan(agent.model, z.detach(), e.detach(), PlannerConfig(iterations=4), gamma=0.99)
+    a = mppi(agent.model, z.detach(), e.detach(), PlannerConfig(iterations=4), gamma=0.99)[0]
     assert a.shape == (2, 7) and a.abs().max() <= 1.0
     assert (a[:, 0] > 0.5).all()
 

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from kgm3po.agents import make_agent
-from kgm3po.agents.tdmpc2 import TDMPC2Config, mppi
+from kgm3po.agents.planner import mppi
+from kgm3po.agents.tdmpc2 import TDMPC2Config
 from kgm3po.models import obs_to_torch
 from kgm3po.settings import SettingError
 from kgm3po.train.collect import RolloutStepper
@@ -104,7 +105,7 @@ def test_mppi_finds_the_rewarded_action_and_warm_starts_per_env(venv):
     m.q = lambda z, a, e, how, target=False: torch.zeros(len(z))
     z, e = m.encode(obs_to_torch(venv.reset(seed=0)[0]))
     cfg = agent.cfg.plan
-    action, mean = mppi(m, z, e, cfg, 0.95, deterministic=True)
+    action, mean = mppi(m, z, e, cfg, 0.95)
     assert mean.shape == (2, cfg.horizon, 7)
     assert (action - goal).abs().max() < 0.2, action  # uniform guesses would miss by ~0.5 per dimension
     # warm start: each env's previous mean, shifted by one step

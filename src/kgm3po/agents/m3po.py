@@ -34,7 +34,7 @@ from torch import nn
 
 from kgm3po.agents.base import CLIPPED_PG_BOUNDS, AgentConfig, ModelPolicyState
 from kgm3po.agents.common import RunningScale, TwoHot, gaussian_entropy, gaussian_log_prob, linear_schedule
-from kgm3po.agents.planner import PlannerConfig, plan
+from kgm3po.agents.planner import PlannerConfig, mppi
 from kgm3po.agents.returns import behaviour_weights, clipped_surrogate, gae
 from kgm3po.agents.rollout import Rollout, flatten, index, next_step
 from kgm3po.agents.world_model import MODEL_SIZES, WorldModel, model_size
@@ -210,7 +210,7 @@ class M3PO(ModelPolicyState):
                 use = torch.as_tensor(rng.random(len(z)) < self.p_plan)
                 if use.any():
                     t0 = time.perf_counter()
-                    raw[use] = plan(self.model, z[use], e[use], self.cfg.plan, self.cfg.gamma)
+                    raw[use] = mppi(self.model, z[use], e[use], self.cfg.plan, self.cfg.gamma)[0]
                     self.plan_s += time.perf_counter() - t0
         # the ratio uses the unclamped sample (as PPO does): the Gaussian density at a clamped action is not the
         # probability of executing it, so its gradient is not the policy gradient of the executed policy

@@ -16,10 +16,11 @@ losses. Then the policy step on the detached latents: ``−(α H + Q̄/S)`` with
 online heads, ``S`` an EMA (0.01) of their 5–95 % range floored at 1, α = 1e-4. Random-shift augmentation
 (±4 px) of images, as the official pixel setting.
 
-Acting: MPPI in latent space (``mppi``) every step after ``learning_starts`` env steps of uniform-random
-actions: ``policy_samples`` sequences rolled out from the prior plus Gaussian ones around the mean, scored by
-``Σ γᵗ R̂ₜ + γᴴ Q̄(z_H, pi(z_H))``, elites weighted by ``exp(temperature · (score − max))``, warm-started from
-each env's previous plan shifted by one step; the executed action is an elite's first action drawn by weight
+Acting: MPPI in latent space (``planner.mppi``, the planner M3PO uses too) every step after ``learning_starts``
+env steps of uniform-random actions: ``policy_samples`` sequences rolled out from the prior plus Gaussian ones
+around the mean, scored by ``Σ γᵗ R̂ₜ + γᴴ Q̄(z_H, pi(z_H))``, elites weighted by ``exp((score − max) /
+temperature)`` (the official ``exp(0.5 · (score − max))``), warm-started from each env's previous plan shifted
+by one step; the executed action is an elite's first action drawn by weight
 plus the plan's std as noise. ``deterministic`` (evaluation) executes the weighted mean's first action.
 
 Departures from the official code, and why:
@@ -64,7 +65,7 @@ from torchrl.data.replay_buffers.samplers import SliceSampler
 
 from kgm3po.agents.base import AgentConfig
 from kgm3po.agents.common import TwoHot, mlp, random_shift, squashed_gaussian
-from kgm3po.agents.planner import PlannerConfig
+from kgm3po.agents.planner import PlannerConfig, mppi
 from kgm3po.agents.replay import CompactObs, mean_metrics
 from kgm3po.agents.rollout import Rollout, flatten
 from kgm3po.agents.world_model import LatentModel, ModelSize
@@ -117,8 +118,11 @@ class MPPIConfig(PlannerConfig):
     """MPPI iterations."""
     elites: int = 4
     """Best sequences refitting the sampling distribution."""
-    temperature: float = 0.5
-    """Elite weights ``exp(temperature * (score - best score))`` (TD-MPC2's form, unlike M3PO's planner)."""
+    temperature: float = 2.0
+    """Elite weights ``exp((score - best) / temperature)``: TD-MPC2's ``temperature`` 0.5 multiplies the score,
+    so the same weights are 1 / 0.5 here."""
+    normalise: bool = False
+    """Scores are not normalised by their spread (TD-MPC2's fixed temperature)."""
     min_std: float = 0.05
     """Lower bound of the sampling std."""
     max_std: float = 2.0
@@ -215,6 +219,14 @@ class TDMPC2Model(LatentModel):
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (torch.tanh(raw) + 1)
         return squashed_gaussian(mean, log_std, deterministic)
 
+    def prior(self, z: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+        """A sample of the policy prior (the planner's prior)."""
+        return self.pi(z, e)[0]
+
+    def terminal(self, z: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+        """``Q̄(z, π(z))``, the average of two heads (what the planner adds after its horizon)."""
+        return self.q(z, self.pi(z, e)[0], e, "avg")
+
     def q_logits(self, z: torch.Tensor, a: torch.Tensor, e: torch.Tensor, target: bool = False) -> torch.Tensor:
         """(num_q, …, bins) logits of every head."""
         za = torch.cat([z, a, e], -1)
@@ -259,58 +271,6 @@ class PercentileScale:
 
 
 @torch.no_grad()
-def mppi(
-    model: TDMPC2Model,
-    z: torch.Tensor,
-    e: torch.Tensor,
-    cfg: MPPIConfig,
-    gamma: float,
-    prev_mean: torch.Tensor | None = None,
-    deterministic: bool = False,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """(first actions (B, A), final means (B, H, A) for the next step's warm start) of MPPI plans from latents
-    ``z`` (B, L); ``prev_mean`` (B, H, A): each env's previous plan (zeros where an episode starts)."""
-    B, A = z.shape[0], model.pi_net[-1].out_features // 2
-    H, S, P, K = cfg.horizon, cfg.samples, cfg.policy_samples, min(cfg.elites, cfg.samples)
-    actions = torch.empty(B, S, H, A)
-    if P:
-        zp, ep = z.repeat_interleave(P, 0), e.repeat_interleave(P, 0)
-        for t in range(H):
-            a = model.pi(zp, ep)[0]
-            actions[:, :P, t] = a.view(B, P, A)
-            if t < H - 1:
-                zp = model.next(zp, a, ep)
-    zs, es = z.repeat_interleave(S, 0), e.repeat_interleave(S, 0)
-    mean = torch.zeros(B, H, A)
-    if prev_mean is not None:
-        mean[:, :-1] = prev_mean[:, 1:]
-    std = torch.full((B, H, A), cfg.max_std)
-    for _ in range(cfg.iterations):
-        noise = torch.randn(B, S - P, H, A)
-        actions[:, P:] = (mean.unsqueeze(1) + std.unsqueeze(1) * noise).clamp(-1, 1)
-        value = _estimate_value(model, zs, es, actions.view(B * S, H, A), gamma).view(B, S).nan_to_num(0.0)
-        top, idx = value.topk(K, dim=1)
-        elite = torch.gather(actions, 1, idx[:, :, None, None].expand(-1, -1, H, A))
-        w = torch.exp(cfg.temperature * (top - top.max(1, keepdim=True).values))
-        w = w / w.sum(1, keepdim=True)
-        mean = (w[:, :, None, None] * elite).sum(1)
-        std = (w[:, :, None, None] * (elite - mean.unsqueeze(1)) ** 2).sum(1).sqrt().clamp(cfg.min_std, cfg.max_std)
-    if deterministic:
-        return mean[:, 0].clamp(-1, 1), mean
-    pick = torch.multinomial(w, 1).squeeze(1)
-    a = elite[torch.arange(B), pick, 0] + std[:, 0] * torch.randn(B, A)
-    return a.clamp(-1, 1), mean
-
-
-def _estimate_value(model: TDMPC2Model, z: torch.Tensor, e: torch.Tensor, actions: torch.Tensor, gamma: float):
-    total, discount = torch.zeros(z.shape[0]), 1.0
-    for t in range(actions.shape[1]):
-        total = total + discount * model.reward(z, actions[:, t], e)
-        z = model.next(z, actions[:, t], e)
-        discount *= gamma
-    return total + discount * model.q(z, model.pi(z, e)[0], e, "avg")
-
-
 class TDMPC2:
     """TD-MPC2 for a batch of envs: plans every action, stores every rollout, ``utd`` gradient steps per env step."""
 
@@ -377,7 +337,7 @@ class TDMPC2:
         if self.cfg.mpc:
             t0 = time.perf_counter()
             prev = self._plans.get(n)
-            action, self._plans[n] = mppi(self.model, z, e, self.cfg.plan, self.cfg.gamma, prev, deterministic)
+            action, self._plans[n] = mppi(self.model, z, e, self.cfg.plan, self.cfg.gamma, prev, not deterministic)
             self.plan_s += time.perf_counter() - t0
         else:
             action = self.model.pi(z, e, deterministic)[0]

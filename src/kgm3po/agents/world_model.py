@@ -69,6 +69,7 @@ class LatentModel(nn.Module):
         """``enc_hidden`` / ``enc_layers``: width and hidden-layer count of ``h`` (default: the heads' width, 2);
         ``memory``: width of a GRU over the fused state whose output ``h`` also reads (0: none)."""
         super().__init__()
+        self.action_dim = action_dim
         self.obs_encoder = ObservationEncoder(obs_space, encoder)
         self.task_emb = nn.Embedding(num_tasks, size.task_dim, max_norm=1.0)
         L, H, E, A = size.latent, size.hidden, size.task_dim, action_dim
@@ -158,3 +159,12 @@ class WorldModel(LatentModel):
         """(mean, log_std) of the Gaussian policy."""
         mean = torch.tanh(self.mu(torch.cat([z, e], -1)))
         return mean, self.log_std.clamp(-5.0, 1.0).expand_as(mean)
+
+    def prior(self, z: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+        """A policy sample clamped to [-1, 1] (the planner's prior)."""
+        mean, log_std = self.policy(z, e)
+        return (mean + log_std.exp() * torch.randn_like(mean)).clamp(-1, 1)
+
+    def terminal(self, z: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+        """The state value (what the planner adds after its horizon)."""
+        return self.value(z, e)
