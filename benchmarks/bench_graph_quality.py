@@ -17,7 +17,7 @@ import json
 import time
 from pathlib import Path
 
-from kgm3po.eval.graph_quality import evaluate_graph
+from kgm3po.measure.graph_quality import evaluate_graph
 from kgm3po.provenance import provenance
 from kgm3po.tasks import TASKS
 

@@ -21,7 +21,8 @@ import sys
 import time
 from pathlib import Path
 
-from kgm3po.train.curves import plot_curves, run_summary
+from kgm3po.report.curves import plot_curves
+from kgm3po.train.summary import run_summary
 
 RUNS: dict[str, list[tuple[str, str, str, int]]] = {
     "pick-cube": [("kg-m3po", "camera+kg", "pick-cube", 1_000_000)],

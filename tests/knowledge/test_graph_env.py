@@ -150,7 +150,7 @@ def test_a_cover_that_slips_in_the_grasp_stays_held_and_lands_where_it_is():
     """po-pick-place, seed 0: the cover's knob slips in the expert's grasp while it is carried (the fingers
     tighten); the cover stays held, so its cloud follows the hand, the gripper is never read as inside it,
     and once set down its belief is within 1 cm of the truth."""
-    from kgm3po.eval.graph_quality import reference_graph
+    from kgm3po.measure.graph_quality import reference_graph
 
     env = make_env("po-pick-place", "franka", obs_mode="camera+kg")
     env.reset(seed=0)
@@ -177,8 +177,8 @@ def test_a_cover_that_slips_in_the_grasp_stays_held_and_lands_where_it_is():
 def _expert_episode(task: str, seed: int, steps: int, kg: dict | None = None):
     """The env after ``steps`` steps of the scripted expert from reset ``seed``, as ``kgm3po graph-eval`` runs
     it, with the ground-truth graph beside it."""
-    from kgm3po.eval.graph_quality import reference_graph
     from kgm3po.eval.rollouts import policy_fn
+    from kgm3po.measure.graph_quality import reference_graph
 
     env = make_env(task, "franka", obs_mode="camera+kg", kg=kg)
     act, on_reset = policy_fn(env, "expert", 0)

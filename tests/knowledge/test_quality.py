@@ -7,9 +7,9 @@ import copy
 import numpy as np
 
 from kgm3po.envs import make_env
-from kgm3po.eval.graph_quality import evaluate_graph
 from kgm3po.knowledge.quality import QualityTally
 from kgm3po.knowledge.relations import RELATIONS
+from kgm3po.measure.graph_quality import evaluate_graph
 
 
 def test_identical_graphs_score_perfectly_and_perturbations_are_counted():

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from kgm3po.envs import make_env
-from kgm3po.eval.visibility import visibility
+from kgm3po.measure.visibility import visibility
 
 
 def test_the_graph_holds_the_hidden_target_at_step_0_and_the_wrist_view_does_not():

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from kgm3po.train.curves import run_summary
+from kgm3po.train.summary import run_summary
 
 
 def _run(tmp_path: Path, rows: list[tuple[int, float, float, str]], task: str = "pick-cube") -> Path:

@@ -8,9 +8,9 @@ import numpy as np
 import torch
 
 from kgm3po.envs import make_env
+from kgm3po.eval.agent import evaluate_agent
 from kgm3po.models import obs_to_torch
 from kgm3po.train.checkpoint import load_checkpoint
-from kgm3po.train.evaluate import evaluate_agent
 from kgm3po.train.trainer import POLICY_NAME, TrainConfig, export_policy, load_run, train
 
 

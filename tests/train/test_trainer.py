@@ -247,7 +247,7 @@ def test_the_graph_ablations_and_the_memory_train_evaluate_and_resume(tmp_path: 
 
 
 def test_settings_record_the_frozen_defaults_and_what_a_run_departs_from():
-    from kgm3po.train.plans import FROZEN_ON
+    from kgm3po.train.frozen import FROZEN_ON
     from kgm3po.train.trainer import TrainConfig
 
     assert TrainConfig().settings_tree()["frozen"] == {"on": FROZEN_ON, "differs": []}

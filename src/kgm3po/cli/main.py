@@ -290,7 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument("--json", action="store_true")
 
-    from kgm3po.train.plans import BUDGETS, PLANS
+    from kgm3po.reproduce.plans import BUDGETS, PLANS
 
     rp = sub.add_parser("reproduce", help="run the missing and partial runs of a named plan (Ray tasks, resumable)")
     rp.add_argument("plan", type=_choice("plan", list(PLANS)), help=f"one of {', '.join(PLANS)}")
@@ -360,7 +360,7 @@ def _cmd_rollout(args: argparse.Namespace) -> None:
 
 
 def _cmd_bench(args: argparse.Namespace) -> None:
-    from kgm3po.eval.speed import bench_env
+    from kgm3po.measure.speed import bench_env
 
     if args.workers is not None and not 0 <= args.workers <= args.num_envs:
         raise UsageError(f"--workers must be in 0..{args.num_envs}, got {args.workers}")
@@ -425,7 +425,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> None:
 
 
 def _cmd_graph(args: argparse.Namespace) -> None:
-    from kgm3po.eval.graph_quality import record_graph
+    from kgm3po.measure.graph_quality import record_graph
 
     kg = {"source": args.source, "noise": args.noise}
     res = record_graph(args.task, args.robot, args.seed, args.steps, args.out, kg=kg, **_env_kwargs(args))
@@ -435,7 +435,7 @@ def _cmd_graph(args: argparse.Namespace) -> None:
 
 
 def _cmd_graph_eval(args: argparse.Namespace) -> None:
-    from kgm3po.eval.graph_quality import evaluate_graph
+    from kgm3po.measure.graph_quality import evaluate_graph
 
     kg = {"source": args.source, "noise": args.noise}
     res = evaluate_graph(
@@ -531,7 +531,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
 
 
 def _cmd_eval(args: argparse.Namespace) -> None:
-    from kgm3po.train.evaluate import evaluate_agent
+    from kgm3po.eval.agent import evaluate_agent
     from kgm3po.train.trainer import load_run
 
     cfg, agent = load_run(args.run)
@@ -558,12 +558,12 @@ def _cmd_eval(args: argparse.Namespace) -> None:
 
 
 def _cmd_visibility(args: argparse.Namespace) -> None:
-    from kgm3po.eval.visibility import visibility
+    from kgm3po.measure.visibility import visibility
 
     trained = None
     if args.run is not None:
         from kgm3po.envs.registry import make_env
-        from kgm3po.train.evaluate import AgentPolicy
+        from kgm3po.eval.agent import AgentPolicy
         from kgm3po.train.trainer import load_run
 
         cfg, agent = load_run(args.run)
@@ -628,8 +628,8 @@ def _cmd_embed_goals(args: argparse.Namespace) -> None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> None:
-    from kgm3po.train.plans import grid
-    from kgm3po.train.reproduce import GridBusyError, dry_run, evaluate_novel, run_grid
+    from kgm3po.reproduce.grid import GridBusyError, dry_run, evaluate_novel, run_grid
+    from kgm3po.reproduce.plans import grid
 
     if args.plan == "generalisation":
         if args.dry_run:
@@ -659,7 +659,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> None:
 
 
 def _cmd_report(args: argparse.Namespace) -> None:
-    from kgm3po.train.report import build_report, export_compact
+    from kgm3po.report.build import build_report, export_compact
 
     for path in args.runs:
         if not path.exists():

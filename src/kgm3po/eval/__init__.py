@@ -1,4 +1,5 @@
-"""Evaluation: rollouts, score calibration, speed measurements, the demo job (docs/architecture.md §9)."""
+"""Evaluation protocol: the one episode loop, score calibration, evaluating a trained agent, the demo job
+(docs/architecture.md §9)."""
 
 from kgm3po.eval.calibration import load_calibration, normalized_score
 

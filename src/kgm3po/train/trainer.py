@@ -31,6 +31,7 @@ from tqdm import tqdm
 from kgm3po.agents import AGENTS, agent_config, agent_obs, make_agent
 from kgm3po.envs.registry import make_env
 from kgm3po.envs.resources import check_fits
+from kgm3po.eval.agent import evaluate_agent
 from kgm3po.knowledge.config import KGConfig, kg_config
 from kgm3po.provenance import provenance
 from kgm3po.settings import Bounds, unknown, validate
@@ -38,11 +39,10 @@ from kgm3po.tasks import SPLITS, TASK_ORDER, task_class
 from kgm3po.tasks.curriculum import describe, preset_terms, without_pinned
 from kgm3po.train.checkpoint import CheckpointManager, capture_rng, load_checkpoint, restore_rng, save_checkpoint
 from kgm3po.train.collect import VectorCollector
-from kgm3po.train.curves import run_record
-from kgm3po.train.evaluate import evaluate_agent
-from kgm3po.train.plans import FROZEN, FROZEN_ON
+from kgm3po.train.frozen import FROZEN, FROZEN_ON
 from kgm3po.train.run_dir import check_resume, load_config, make_run_dir, save_config, write_json
 from kgm3po.train.run_log import RunLogger
+from kgm3po.train.summary import run_record
 
 MUST_MATCH = [
     "task",
@@ -225,7 +225,7 @@ class TrainConfig:
         }
 
     def frozen_departures(self) -> dict[str, Any]:
-        """The date the grid's settings were frozen (``plans.FROZEN_ON``) and which of them (``plans.FROZEN``)
+        """The date the grid's settings were frozen (``frozen.FROZEN_ON``) and which of them (``frozen.FROZEN``)
         this run departs from (empty: a run at the frozen defaults)."""
         differs = [k for k in ("curriculum", "shaping") if getattr(self, k) != FROZEN[k]]
         gamma = self.agent_settings.gamma

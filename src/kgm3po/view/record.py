@@ -23,10 +23,10 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from kgm3po.eval.graph_quality import reference_graph
 from kgm3po.knowledge.boxes import Box
 from kgm3po.knowledge.graph import SceneGraph
 from kgm3po.knowledge.relations import RELATIONS
+from kgm3po.measure.graph_quality import reference_graph
 from kgm3po.sim.scene import SCAN_CAMERAS, WRIST_CAMERA
 
 ACTION_NAMES = ("dx", "dy", "dz", "rx", "ry", "rz", "grip")

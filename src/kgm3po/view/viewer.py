@@ -22,8 +22,8 @@ from urllib.parse import quote
 import rerun as rr
 
 from kgm3po.envs.registry import env_id, make_env
+from kgm3po.eval.agent import EVAL_SEED, AgentPolicy
 from kgm3po.eval.rollouts import POLICIES, Transition, play, policy_fn
-from kgm3po.train.evaluate import EVAL_SEED, AgentPolicy
 from kgm3po.train.run_dir import is_run_dir
 from kgm3po.train.trainer import load_run
 from kgm3po.view.record import EpisodeRecorder, blueprint

@@ -26,7 +26,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from kgm3po.train.plans import PLANS, RunSpec
+from kgm3po.reproduce.plans import PLANS, RunSpec
 from kgm3po.train.run_dir import write_json
 
 SPS_2_CORES = {

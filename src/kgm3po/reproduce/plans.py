@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from kgm3po.settings import unknown
 from kgm3po.tasks import TASK_ORDER, task_class
@@ -90,21 +89,6 @@ class Plan:
     evaluate_only: bool = False
     """Train nothing: evaluate finished runs on the ``novel`` split."""
     about: str = ""
-
-
-FROZEN_ON = "2026-12-20"
-"""When ``FROZEN`` was frozen (every run's ``settings.json`` records it, and the settings the run departs from)."""
-FROZEN: dict[str, Any] = {
-    "curriculum": "default",
-    "shaping": "levels",
-    "reward_weights": {},
-    "agent_config": {},
-    "kg": {},
-}
-"""The grid's training settings beyond each agent's own defaults (``kgm3po train`` options; the ``cpu`` budget
-runs at them): runs made with others are reported apart (``report.run_variant``). The two levers measured
-against them on pick-place, seed 0 (expert-start resets, staged shaping) did worse, so the trainer's defaults
-are the best found (BENCHMARKS.md, "Where runs get stuck")."""
 
 
 M3PO_PAIR = (("m3po", "camera"), ("kg-m3po", "camera+kg"))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from kgm3po.train.report import Run, controls_table, provenance_line, run_variant, stage_table
+from kgm3po.report.build import Run, controls_table, provenance_line, run_variant, stage_table
 from kgm3po.train.trainer import training_reward_weights
 
 LEVELS = training_reward_weights(0.8, ["pick-place"])

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from kgm3po.train.plans import PLANS, grid
-from kgm3po.train.reproduce import GridBusyError, dry_run, grid_lock, locate, run_state
+from kgm3po.reproduce.grid import GridBusyError, dry_run, grid_lock, locate, run_state
+from kgm3po.reproduce.plans import PLANS, grid
 from tests.train.processes import descendants, is_ray, wait_gone
 
 SMOKE = ["single-task", "--budget", "smoke", "--seeds", "1", "--tasks", "pick-cube", "--agents", "m3po,kg-m3po"]
@@ -57,7 +57,7 @@ def test_a_finished_run_counts_wherever_it_lies_under_out(tmp_path: Path):
 def test_a_second_grid_on_the_same_out_is_refused_at_once(tmp_path: Path):
     with grid_lock(tmp_path, "single-task"):
         proc = subprocess.Popen(
-            [sys.executable, "-c", "from pathlib import Path; from kgm3po.train.reproduce import grid_lock\n"
+            [sys.executable, "-c", "from pathlib import Path; from kgm3po.reproduce.grid import grid_lock\n"
              f"with grid_lock(Path({str(tmp_path)!r}), 'po'): pass"],
             stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
@@ -146,7 +146,7 @@ def test_smoke_grid_runs_on_ray_skips_done_runs_resumes_and_reports(tmp_path: Pa
 
 
 def test_mean_ci_of_several_seeds_is_a_bootstrap_interval_around_the_mean():
-    from kgm3po.train.report import mean_ci
+    from kgm3po.report.build import mean_ci
 
     assert mean_ci([5.0]) == (5.0, 5.0, 5.0)
     m, lo, hi = mean_ci([1.0, 3.0])
