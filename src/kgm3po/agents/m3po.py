@@ -48,8 +48,8 @@ class M3POConfig(AgentConfig):
     for 24-48-step episodes on 2 cores), the world-model weights from TD-MPC2. Why γ 0.8 and not the
     reference's 0.99: docs/architecture.md §7; the runs behind it: BENCHMARKS.md."""
 
-    size: str = "small"
-    """World-model size preset: tiny, small, medium, base."""
+    size: str = "cpu"
+    """World-model size preset (``world_model.MODEL_SIZES``): tiny, cpu, medium, base."""
     rollout: int = 64
     """Steps per env per update (T)."""
     gamma: float = 0.8

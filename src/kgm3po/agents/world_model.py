@@ -25,9 +25,11 @@ from kgm3po.settings import unknown
 
 @dataclass(frozen=True)
 class ModelSize:
-    latent: int = 128
+    """Widths of the world model; the defaults are the ``cpu`` preset."""
+
+    latent: int = 64
     """Latent width (a multiple of ``simnorm_group``)."""
-    hidden: int = 256
+    hidden: int = 128
     """Hidden width of every head."""
     task_dim: int = 16
     """Learned task-embedding width."""
@@ -37,11 +39,12 @@ class ModelSize:
 
 MODEL_SIZES = {
     "tiny": ModelSize(latent=32, hidden=64, task_dim=8),
-    "small": ModelSize(latent=64, hidden=128),
-    "medium": ModelSize(),
+    "cpu": ModelSize(),
+    "medium": ModelSize(latent=128, hidden=256),
     "base": ModelSize(latent=256, hidden=512, task_dim=32),
 }
-"""``small`` (the default) fits a 2-core CPU budget; ``base`` is TD-MPC2-like for a GPU."""
+"""As every agent's size table: ``tiny`` for tests, ``cpu`` the default (what a 2-core ``cpu``-budget run
+trains), then wider ones; ``base`` is TD-MPC2-like, for a GPU."""
 
 
 def model_size(name: str) -> ModelSize:
