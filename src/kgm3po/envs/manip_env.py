@@ -14,7 +14,7 @@ from kgm3po.settings import unknown
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.sim.controller import ControllerConfig, set_home
 from kgm3po.sim.rendering import RENDER_MODES
-from kgm3po.sim.robots import ROBOTS
+from kgm3po.sim.robots import check_robot
 from kgm3po.sim.scene import SCAN_CAMERAS, WRIST_CAMERA, CameraConfig, SceneBuilder, SimConfig
 from kgm3po.tasks import TASK_ORDER, TaskConfig, task_class
 from kgm3po.tasks.curriculum import CurriculumManager, CurriculumTargets, CurriculumTerm, ExpertStarts, without_pinned
@@ -71,7 +71,7 @@ class ManipulationEnv(gym.Env):
         kg: Any = None,
         reward_weights: Mapping[str, float] | None = None,
     ) -> None:
-        check_choice("robot", robot, list(ROBOTS))
+        check_robot(robot)
         check_choice("obs mode", obs_mode, OBS_MODES)
         check_choice("render mode", render_quality, RENDER_MODES)
         if render_mode not in (None, "rgb_array"):

@@ -6,8 +6,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from kgm3po.settings import unknown
-from kgm3po.sim.robots import ROBOTS
+from kgm3po.sim.robots import ROBOTS, check_robot
 from kgm3po.tasks import TASKS, task_class
 
 ROBOT_NAMES = {"franka": "Franka", "ur5e": "UR5e"}
@@ -15,9 +14,7 @@ ENTRY_POINT = "kgm3po.envs.manip_env:ManipulationEnv"
 
 
 def env_id(task: str, robot: str) -> str:
-    if robot not in ROBOTS:
-        raise unknown("robot", robot, ROBOTS)
-    return f"kgm3po/{task_class(task).env_name}-{ROBOT_NAMES[robot]}-v0"
+    return f"kgm3po/{task_class(task).env_name}-{ROBOT_NAMES[check_robot(robot)]}-v0"
 
 
 def env_ids() -> list[str]:

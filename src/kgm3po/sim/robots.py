@@ -238,8 +238,13 @@ def ur5e_spec() -> tuple[mujoco.MjSpec, RobotInfo]:
 ROBOTS = {"franka": franka_spec, "ur5e": ur5e_spec}
 
 
-def robot_spec(name: str) -> tuple[mujoco.MjSpec, RobotInfo]:
-    """Build the named robot; raises ``ValueError`` listing the valid names."""
+def check_robot(name: str) -> str:
+    """``name`` when it names a robot; else ``ValueError`` listing the valid names (the one robot check)."""
     if name not in ROBOTS:
         raise unknown("robot", name, ROBOTS)
-    return ROBOTS[name]()
+    return name
+
+
+def robot_spec(name: str) -> tuple[mujoco.MjSpec, RobotInfo]:
+    """Build the named robot."""
+    return ROBOTS[check_robot(name)]()

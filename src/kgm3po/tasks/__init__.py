@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from kgm3po.settings import unknown
 from kgm3po.tasks import open_cabinet, pick_cube, pick_place, po_pick, po_pick_place, shell_pick  # noqa: F401
-from kgm3po.tasks.base import SPLITS, Expert, Task, TaskConfig
+from kgm3po.tasks.base import SPLITS, Expert, Task, TaskConfig, check_split
 from kgm3po.tasks.base import TASKS as _REGISTERED
 
 TASKS: dict[str, type[Task]] = dict(sorted(_REGISTERED.items(), key=lambda item: item[1].task_index))
@@ -21,4 +21,4 @@ def task_class(name: str) -> type[Task]:
     return TASKS[name]
 
 
-__all__ = ["SPLITS", "TASKS", "TASK_ORDER", "Expert", "Task", "TaskConfig", "task_class"]
+__all__ = ["SPLITS", "TASKS", "TASK_ORDER", "Expert", "Task", "TaskConfig", "check_split", "task_class"]

@@ -26,6 +26,15 @@ from kgm3po.tasks.skills import Skill
 from kgm3po.tasks.stages import Stage
 
 SPLITS = ("train", "novel")
+
+
+def check_split(split: str) -> str:
+    """``split`` when it names a split; else ``ValueError`` listing them (the one split check)."""
+    if split not in SPLITS:
+        raise unknown("split", split, SPLITS)
+    return split
+
+
 AFFORDANCES = ("graspable", "openable", "movable", "container")
 """Affordance flags a scene object can carry (scene-graph node features)."""
 
@@ -55,8 +64,7 @@ class TaskConfig:
     """Override the task's default reward terms (None: the task's defaults)."""
 
     def __post_init__(self) -> None:
-        if self.split not in SPLITS:
-            raise unknown("split", self.split, SPLITS)
+        check_split(self.split)
 
 
 class Expert(ABC):

@@ -35,7 +35,7 @@ from kgm3po.eval.agent import evaluate_agent
 from kgm3po.knowledge.config import KGConfig, kg_config
 from kgm3po.provenance import provenance
 from kgm3po.settings import Bounds, unknown, validate
-from kgm3po.tasks import SPLITS, TASK_ORDER, task_class
+from kgm3po.tasks import TASK_ORDER, check_split, task_class
 from kgm3po.tasks.curriculum import describe, preset_terms, without_pinned
 from kgm3po.train.checkpoint import CheckpointManager, capture_rng, load_checkpoint, restore_rng, save_checkpoint
 from kgm3po.train.collect import VectorCollector
@@ -170,8 +170,7 @@ class TrainConfig:
         if not needed <= self.task_slots <= len(TASK_ORDER):
             valid = f"{needed}..{len(TASK_ORDER)}"
             raise ValueError(f"task_slots must be in {valid} for task {self.task}, got {self.task_slots}")
-        if self.split not in SPLITS:
-            raise unknown("split", self.split, SPLITS)
+        check_split(self.split)
         self.obs = agent_obs(self.agent, self.obs or None)
         settings = self.agent_settings  # bad settings fail before a run dir exists
         if self.kg:
