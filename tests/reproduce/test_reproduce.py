@@ -26,7 +26,7 @@ def test_plans_expand_to_the_declared_grid():
     assert len({r.name for r in runs}) == len(runs)
     noise = grid("noise", "cpu", seeds=3)
     assert sorted({r.noise for r in noise}) == ["clean", "high", "low"] and len(noise) == 9
-    assert "--kg-noise" in noise[0].train_args(Path("x"))
+    assert "kg.noise=clean" in noise[0].train_args(Path("x"))
     assert {r.task for r in grid("multi-task", "smoke", seeds=1)} == {"all"}
     assert [r.agent for r in grid("po", "smoke", seeds=1, tasks=["po-pick"])] == ["m3po", "kg-m3po"]
     assert set(PLANS) == {"single-task", "multi-task", "po", "noise", "generalisation", "cost"}

@@ -123,17 +123,6 @@ def _graph_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--noise", type=_choice("graph noise preset", list(NOISE_PRESETS)), default="clean")
 
 
-def _kg_flags(p: argparse.ArgumentParser) -> None:
-    from kgm3po.knowledge import GRAPH_SOURCES, NOISE_PRESETS
-
-    p.add_argument(
-        "--kg-source", type=_choice("graph source", list(GRAPH_SOURCES)), default=None, help="= --set kg.source=…"
-    )
-    p.add_argument(
-        "--kg-noise", type=_choice("graph noise preset", list(NOISE_PRESETS)), default=None, help="= --set kg.noise=…"
-    )
-
-
 def _env_kwargs(args: argparse.Namespace) -> dict:
     return {"randomisation": args.randomisation, "split": args.split}
 
@@ -263,7 +252,6 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument(
         "--split", type=_choice("split", list(SPLITS)), default="train", help="split of training and evaluation"
     )
-    _kg_flags(tr)
     tr.add_argument("--no-video", action="store_true")
     tr.add_argument("--update-threads", type=int, default=0, help="torch threads in updates (0: one per core)")
     overlap = tr.add_mutually_exclusive_group()
@@ -489,10 +477,6 @@ def _cmd_train(args: argparse.Namespace) -> None:
     if args.resume and args.out is None:
         raise UsageError("--resume needs --out RUN_DIR (the run to continue)")
     agent_settings, kg_settings = _settings(args.set)
-    if args.kg_source:
-        kg_settings["source"] = args.kg_source
-    if args.kg_noise:
-        kg_settings["noise"] = args.kg_noise
     cfg = TrainConfig(
         task=args.task,
         robot=args.robot,

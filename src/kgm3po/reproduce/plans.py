@@ -155,7 +155,7 @@ class RunSpec:
             for value in TINY_AGENT_SETTINGS.get(self.agent, ()):
                 args += ["--set", value]
         if self.noise:
-            args += ["--kg-noise", self.noise]
+            args += ["--set", f"kg.noise={self.noise}"]
         return [*args, *self.extra, "--out", str(run_dir)]
 
 

@@ -176,7 +176,7 @@ class TrainConfig:
         if self.kg:
             if self.obs != "camera+kg":
                 raise ValueError(f"graph settings (kg.*) need obs camera+kg; {self.agent} trains on {self.obs}")
-            kg_config(self.kg)  # here, not in an env worker or the collection actor
+            self.kg_settings  # noqa: B018  (built and checked here, not in an env worker or the collection actor)
         shaped = training_reward_weights(settings.gamma, self.tasks, self.shaping)
         self.reward_weights = {**shaped, **self.reward_weights}
         for task in self.tasks:
@@ -202,8 +202,11 @@ class TrainConfig:
 
     @property
     def kg_settings(self) -> KGConfig | None:
-        """The scene graph's config (defaults with ``kg`` applied), or None when the run has no graph."""
-        return kg_config(self.kg) if self.obs == "camera+kg" else None
+        """The scene graph's config (defaults with ``kg`` applied; built once), or None when the run has no
+        graph. The envs get this typed config, never the overrides to parse again."""
+        if self.obs != "camera+kg":
+            return None
+        return _kg_settings(json.dumps(self.kg, sort_keys=True, default=str))
 
     def settings_tree(self) -> dict[str, Any]:
         """Every setting of the run, defaults included, as one nested tree: ``run`` (this config's own fields),
@@ -243,12 +246,18 @@ class TrainConfig:
         if self.split != "train":
             out["split"] = self.split
         if self.kg:
-            out["kg"] = self.kg
+            out["kg"] = self.kg_settings
         return out
 
     @property
     def tasks(self) -> list[str]:
         return list(TASK_ORDER[: self.task_slots]) if self.task == "all" else [self.task]
+
+
+@functools.lru_cache(maxsize=32)
+def _kg_settings(overrides_json: str) -> KGConfig:
+    """A graph config from its overrides (as JSON, so it can key the cache); configs are frozen, so shared."""
+    return kg_config(json.loads(overrides_json))
 
 
 @functools.lru_cache(maxsize=32)
