@@ -85,3 +85,18 @@ def test_graph_settings_take_dotted_keys():
     assert kg_config({"noise": "high", "relations.near_max_distance": 0.2}).relations.near_max_distance == 0.2
     with pytest.raises(ValueError, match=r"unknown graph setting 'relations\.nearest'"):
         kg_config({"relations.nearest": 0.2})
+
+
+def test_field_docs_read_each_fields_docstring_and_the_train_cli_is_built_from_them():
+    from kgm3po.cli.main import build_parser
+    from kgm3po.settings import field_docs
+    from kgm3po.train.trainer import TrainConfig
+
+    docs = field_docs(TrainConfig)
+    assert docs["steps"] == "Env-step budget (all envs together)."
+    assert "task_slots" in docs and "bounds" not in docs
+    train = build_parser()._subparsers._group_actions[0].choices["train"]
+    opts = {a.dest: a for a in train._actions}
+    for name in ("steps", "num_envs", "eval_every", "seed", "update_threads"):
+        assert opts[name].default == getattr(TrainConfig, name)
+        assert opts[name].help.startswith(" ".join(docs[name].split())[:30])

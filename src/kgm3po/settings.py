@@ -10,9 +10,13 @@ what was wrong and what is allowed. This module imports nothing of the project, 
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import functools
+import inspect
+import itertools
 import json
+import textwrap
 import types
 import typing
 from collections.abc import Iterable, Mapping
@@ -31,6 +35,23 @@ def unknown(what: str, name: object, valid: Iterable[object], plural: str | None
     (``plural`` defaults to ``what`` + "s"; "" gives ``valid: a, b``). Raise it: ``raise unknown(...)``."""
     noun = f"{what}s" if plural is None else plural
     return SettingError(f"unknown {what} {name!r}; valid{' ' + noun if noun else ''}: {', '.join(map(str, valid))}")
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstring under each field of the dataclass ``cls`` (and of its bases), by field name."""
+    out: dict[str, str] = {}
+    for klass in reversed(cls.__mro__[:-1]):
+        try:
+            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        except (OSError, TypeError):
+            continue
+        body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+        for node, nxt in itertools.pairwise(body):
+            doc = nxt.value.value if isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant) else None
+            if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(doc, str):
+                out[node.target.id] = inspect.cleandoc(doc)
+    names = {f.name for f in dataclasses.fields(cls)}
+    return {k: v for k, v in out.items() if k in names}
 
 
 def parse_value(raw: str) -> Any:

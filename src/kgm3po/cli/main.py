@@ -7,14 +7,17 @@ what is allowed, and exits with code 2.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import signal
 import sys
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from kgm3po.envs.manip_env import OBS_MODES
-from kgm3po.settings import parse_pairs, parse_value
+from kgm3po.settings import field_docs, parse_pairs, parse_value
 from kgm3po.sim.rendering import RENDER_MODES
 from kgm3po.sim.robots import ROBOTS
 from kgm3po.tasks import SPLITS, TASKS
@@ -79,6 +82,21 @@ def _port(value: str) -> int:
     if not 1024 <= port <= 65534:
         raise argparse.ArgumentTypeError(f"must be an integer in 1024..65534, got {value!r}")
     return port
+
+
+def _config_options(parser: argparse.ArgumentParser, cls: type) -> Callable[..., None]:
+    """``option(field, type)`` adds ``--field-name`` to ``parser`` with the dataclass field's default and its
+    docstring as help, so a setting has one default, one description and one range check (the config's)."""
+    docs = field_docs(cls)
+    defaults = {f.name: f.default for f in dataclasses.fields(cls)}
+
+    def option(name: str, type_: Callable[[str], Any], **kw: Any) -> None:
+        default = None if defaults[name] == "" else defaults[name]  # argparse would parse a "" default
+        help_ = " ".join(docs.get(name, "").split()).replace("%", "%%")
+        help_ += f" (default: {default})" if default is not None else ""
+        parser.add_argument("--" + name.replace("_", "-"), type=type_, default=default, help=help_, **kw)
+
+    return option
 
 
 def _positive(name: str):
@@ -190,43 +208,20 @@ def build_parser() -> argparse.ArgumentParser:
     _graph_args(ge)
 
     from kgm3po.agents import AGENTS
+    from kgm3po.train.trainer import TrainConfig
 
     tr = sub.add_parser("train", help="train an agent; writes a run directory (config, CSV, TensorBoard, checkpoints)")
-    tr.add_argument("--task", type=_choice("task", [*TASKS, "all"]), default="pick-cube", help="a task id or all")
-    tr.add_argument("--robot", type=_choice("robot", list(ROBOTS)), default="franka")
-    tr.add_argument("--agent", type=_choice("agent", list(AGENTS)), default="kg-m3po")
-    tr.add_argument(
-        "--obs",
-        type=_choice("obs mode", list(OBS_MODES)),
-        default=None,
-        help="observation regime of ppo / sac / impala (default camera; state = privileged object poses); "
-        "m3po and kg-m3po imply theirs",
-    )
-    tr.add_argument("--steps", type=_positive("--steps"), default=20_000, help="env-step budget")
-    tr.add_argument("--num-envs", type=_positive("--num-envs"), default=8)
-    tr.add_argument("--workers", type=int, default=None, help="env worker processes (default: one per core)")
-    tr.add_argument("--seed", type=_seed, default=0)
-    tr.add_argument("--eval-every", type=_positive("--eval-every"), default=10_000)
-    tr.add_argument("--eval-episodes", type=_positive("--eval-episodes"), default=10)
-    tr.add_argument("--final-eval-episodes", type=_positive("--final-eval-episodes"), default=50)
-    tr.add_argument("--checkpoint-every", type=_positive("--checkpoint-every"), default=5_000)
-    tr.add_argument(
-        "--stop-at-success",
-        type=_fraction,
-        default=None,
-        metavar="RATE",
-        help="end training at the first periodic evaluation with at least this success rate (schedules still "
-        "follow --steps)",
-    )
-    tr.add_argument("--randomisation", type=_choice("randomisation preset", ["default", "none"]), default="default")
-    tr.add_argument(
-        "--curriculum",
-        type=_choice("curriculum preset", list(CURRICULUM_PRESETS)),
-        default="default",
-        help="training-env curriculum (default: tolerances and randomisation ramped over the first 300k steps; "
-        "expert-starts: also half the resets at first, none from 300k, start at the scripted expert's state at a "
-        "drawn stage)",
-    )
+    option = _config_options(tr, TrainConfig)  # defaults and help from the config; its bounds check the ranges
+    option("task", _choice("task", [*TASKS, "all"]))
+    option("robot", _choice("robot", list(ROBOTS)))
+    option("agent", _choice("agent", list(AGENTS)))
+    option("obs", _choice("obs mode", list(OBS_MODES)))
+    for name in ("steps", "num_envs", "workers", "seed", "eval_every", "eval_episodes", "final_eval_episodes"):
+        option(name, int)
+    option("checkpoint_every", int)
+    option("stop_at_success", float, metavar="RATE")
+    option("randomisation", _choice("randomisation preset", ["default", "none"]))
+    option("curriculum", _choice("curriculum preset", list(CURRICULUM_PRESETS)))
     tr.add_argument(
         "--set",
         action="append",
@@ -235,13 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a setting, dotted keys into nested ones: agent settings (planner=false, plan.horizon=3) or the "
         "scene graph's under kg. (kg.noise=high, kg.source=ground_truth)",
     )
-    tr.add_argument(
-        "--shaping",
-        type=_choice("shaping", ["levels", "staged"]),
-        default="levels",
-        help="training-reward shaping: levels (potential, events, proximity and holding levels) or staged (the "
-        "staged level in place of holding, no events; evaluation keeps the task's reward either way)",
-    )
+    option("shaping", _choice("shaping", ["levels", "staged"]))
     tr.add_argument(
         "--reward-weight",
         action="append",
@@ -249,11 +238,9 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="TERM=W",
         help="training envs' reward-term weight, e.g. collision=-0.05 (evaluation keeps the task's weights)",
     )
-    tr.add_argument(
-        "--split", type=_choice("split", list(SPLITS)), default="train", help="split of training and evaluation"
-    )
-    tr.add_argument("--no-video", action="store_true")
-    tr.add_argument("--update-threads", type=int, default=0, help="torch threads in updates (0: one per core)")
+    option("split", _choice("split", list(SPLITS)))
+    tr.add_argument("--no-video", action="store_true", help="do not record eval.mp4")
+    option("update_threads", int)
     overlap = tr.add_mutually_exclusive_group()
     overlap.add_argument(
         "--overlap",
@@ -472,8 +459,6 @@ def _cmd_train(args: argparse.Namespace) -> None:
 
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would break the progress bar
 
-    if args.workers is not None and not 0 <= args.workers <= args.num_envs:
-        raise UsageError(f"--workers must be in 0..{args.num_envs}, got {args.workers}")
     if args.resume and args.out is None:
         raise UsageError("--resume needs --out RUN_DIR (the run to continue)")
     agent_settings, kg_settings = _settings(args.set)

@@ -101,15 +101,18 @@ class TrainConfig:
     task: str = "pick-cube"
     """A task id, or ``all`` (one agent on every task of the robot, envs mixed)."""
     robot: str = "franka"
+    """``franka`` (Franka Panda) or ``ur5e`` (UR5e with a Robotiq 2F-85)."""
     agent: str = "kg-m3po"
     """``kg-m3po`` (camera + scene graph), ``m3po`` (camera only), or a baseline: ``ppo``, ``sac``, ``tdmpc2``,
     ``dreamerv3``, ``impala`` (``kgm3po.agents.AGENTS``)."""
     steps: int = 20_000
     """Env-step budget (all envs together)."""
     num_envs: int = 8
+    """Training envs stepped together (the vector env); ``workers`` of them share each worker process."""
     workers: int | None = None
     """Env worker processes (None: one per core; 0: in this process)."""
     seed: int = 0
+    """Seeds torch, the trainer's RNG and the envs' resets (evaluation uses disjoint seeds)."""
     eval_every: int = 10_000
     """Env steps between evaluations."""
     eval_episodes: int = 10
@@ -123,6 +126,7 @@ class TrainConfig:
     this value, then evaluate and summarise as at the budget's end (None: spend the whole budget). The
     schedules still run over ``steps``, so a stopped run trained exactly as the full one up to that point."""
     randomisation: str = "default"
+    """Domain randomisation of the envs: ``default`` (every term on) or ``none``."""
     shaping: str = "levels"
     """Training-reward shaping (``training_reward_weights``): ``levels`` (the task's potential and events plus
     the proximity and holding levels) or ``staged`` (the staged level in place of holding, no events)."""
@@ -132,8 +136,10 @@ class TrainConfig:
     records the merged weights."""
     curriculum: str = "default"
     """Training-env curriculum preset (``default``: lift / open tolerances tightened and randomisation ramped
-    in over the first 200k / 300k env steps, shaping weight faded over 1M; ``none``). It is a function of
-    the env-step count, so a resumed run continues it exactly. Evaluation envs always use the final task."""
+    in over the first 200k / 300k env steps, shaping weight faded over 1M; ``expert-starts``: also half the
+    resets at first, none from 300k, start at the scripted expert's state at a drawn stage; ``none``). It is a
+    function of the env-step count, so a resumed run continues it exactly. Evaluation envs always use the
+    final task."""
     video: bool = True
     """Record one final evaluation episode to eval.mp4."""
     update_threads: int = 0
@@ -187,7 +193,9 @@ class TrainConfig:
         actors = getattr(settings, "actors", 0)
         if actors and self.num_envs % actors:
             raise ValueError(f"--num-envs {self.num_envs} must be a multiple of the {actors} IMPALA actors")
-        validate(self)
+        validate(self)  # every range once, by the fields' bounds (the CLI only parses)
+        if self.workers is not None and self.workers > self.num_envs:
+            raise ValueError(f"workers must be in 0..{self.num_envs} (num_envs), got {self.workers}")
 
     bounds: ClassVar[Bounds] = {
         name: (1, None)
