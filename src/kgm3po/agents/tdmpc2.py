@@ -270,7 +270,6 @@ class PercentileScale:
         return self.value
 
 
-@torch.no_grad()
 class TDMPC2:
     """TD-MPC2 for a batch of envs: plans every action, stores every rollout, ``utd`` gradient steps per env step."""
 
