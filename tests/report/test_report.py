@@ -4,7 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
+from kgm3po.cli.main import _settings
 from kgm3po.report.build import Run, controls_table, provenance_line, run_variant, stage_table
+from kgm3po.reproduce.plans import CONTROLS
+from kgm3po.train.frozen import FROZEN
 from kgm3po.train.trainer import training_reward_weights
 
 LEVELS = training_reward_weights(0.8, ["pick-place"])
@@ -54,5 +59,13 @@ def test_controls_table_pools_each_switch_apart_and_says_n():
     shell = {r[2]: r for r in rows if r[0] == "shell-pick"}
     assert shell["kg-m3po"][4] == "60 [60, 60] (n=3)" and shell["kg-m3po [kg.updates=static]"][4].endswith("(n=1)")
     assert shell["m3po [memory=gru]"][5] == "300 [300, 300] (n=1)"
-    assert shell["kg-m3po [kg.relations=none]"][4] == "not run" and shell["m3po"][4] == "not run"
+    assert shell["kg-m3po [kg.relations.enabled=False]"][4] == "not run" and shell["m3po"][4] == "not run"
     assert all(r[4] == "not run" for r in rows if r[0] == "pick-place")
+
+
+@pytest.mark.parametrize("control", CONTROLS, ids=lambda c: c.tag or c.agent)
+def test_each_controls_switch_is_found_by_the_controls_table(control):
+    """A run made with a control's ``--set`` value has that value as its variant, so its row finds it."""
+    agent, kg = _settings([control.switch] if control.switch else [])
+    cfg = {"agent": control.agent, "task": "shell-pick", **FROZEN, "agent_config": agent, "kg": kg}
+    assert run_variant(cfg) == control.switch

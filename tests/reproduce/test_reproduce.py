@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -29,9 +30,27 @@ def test_plans_expand_to_the_declared_grid():
     assert "kg.noise=clean" in noise[0].train_args(Path("x"))
     assert {r.task for r in grid("multi-task", "smoke", seeds=1)} == {"all"}
     assert [r.agent for r in grid("po", "smoke", seeds=1, tasks=["po-pick"])] == ["m3po", "kg-m3po"]
-    assert set(PLANS) == {"single-task", "multi-task", "po", "noise", "generalisation", "cost"}
+    assert set(PLANS) == {"single-task", "multi-task", "po", "noise", "generalisation", "cost", "controls"}
     with pytest.raises(ValueError, match="unknown budget 'huge'; valid budgets: smoke, cpu, paper"):
         grid("po", "huge")
+
+
+def test_the_controls_plan_runs_each_switch_on_its_tasks_and_seeds():
+    runs = grid("controls", "cpu", seeds=3)
+    count = Counter((r.task, r.agent, r.tag) for r in runs)
+    assert count == {
+        ("shell-pick", "kg-m3po", ""): 3, ("pick-place", "kg-m3po", ""): 3,
+        ("shell-pick", "kg-m3po", "static"): 1, ("pick-place", "kg-m3po", "static"): 3,
+        ("shell-pick", "kg-m3po", "no-relations"): 1, ("shell-pick", "kg-m3po", "frozen-gnn"): 1,
+        ("shell-pick", "m3po", "gru"): 3, ("shell-pick", "m3po", ""): 3,
+    }  # fmt: skip
+    assert len({r.name for r in runs}) == len(runs) == 18
+    single = {r.name for r in grid("single-task", "cpu", seeds=3)}
+    for r in runs:  # a switch travels as a --set value; a run without one is the single-task grid's own cell
+        args = r.train_args(Path("x"))
+        assert (r.switch in args) if r.switch else (r.name in single and "--set" not in args)
+        assert (f"-{r.tag}-s" in r.name) == bool(r.tag)
+    assert len(grid("controls", "cpu", seeds=1, tasks=["pick-place"])) == 2
 
 
 def test_dry_run_reports_state_and_core_hours(tmp_path: Path):

@@ -32,7 +32,8 @@ from rliable import library as rly
 from rliable import metrics
 
 from kgm3po.agents import agent_config
-from kgm3po.reproduce.plans import BASELINES
+from kgm3po.knowledge.config import kg_config
+from kgm3po.reproduce.plans import BASELINES, CONTROL_TASKS, CONTROLS
 from kgm3po.tasks import TASK_ORDER, task_class
 from kgm3po.train.frozen import FROZEN
 from kgm3po.train.run_dir import load_config, read_json
@@ -87,7 +88,13 @@ def run_variant(cfg: dict[str, Any]) -> str:
     if built is not None:  # an override equal to the default changes nothing
         mine, base = _flat(asdict(built)), _flat(asdict(default))
         parts += [f"{k}={v}" for k, v in sorted(mine.items()) if base.get(k) != v]
-    parts += [f"kg.{k}={v}" for k, v in sorted((cfg.get("kg") or {}).items()) if k != "noise"]
+    graph = {k: v for k, v in (cfg.get("kg") or {}).items() if k != "noise"}
+    if graph:  # as the settings built, so that two spellings of one switch are one variant
+        try:
+            mine, base = _flat(asdict(kg_config(graph))), _flat(asdict(kg_config(None)))
+            parts += [f"kg.{k}={v}" for k, v in sorted(mine.items()) if base.get(k) != v]
+        except (ValueError, TypeError, KeyError):
+            parts += [f"kg.{k}={v}" for k, v in sorted(graph.items())]
     gamma = getattr(built, "gamma", None)
     tasks = list(TASK_ORDER) if cfg.get("task") == "all" else [cfg.get("task", "")]
     weights = cfg.get("reward_weights") or {}
@@ -321,19 +328,6 @@ def stage_table(runs: list[Run]) -> Table:
     return "Where runs get stuck: stages reached", header, rows
 
 
-CONTROLS: tuple[tuple[str, str, str, str], ...] = (
-    ("kg-m3po", "camera+kg", "", "nothing: the live graph, its edges, the GNN trained end to end"),
-    ("kg-m3po", "camera+kg", "kg.updates=static", "the updates: the reset's graph for the whole episode"),
-    ("kg-m3po", "camera+kg", "kg.relations=none", "the edges: nodes only"),
-    ("kg-m3po", "camera+kg", "freeze_gnn=True", "the GNN's training: frozen at its initialisation"),
-    ("kg-m3po", "camera+kg", "kg.source=ground_truth", "perception: simulator boxes instead"),
-    ("m3po", "camera", "memory=gru", "the graph, for a GRU memory over the camera stream"),
-    ("m3po", "camera", "", "the graph and every memory"),
-)
-"""The controls of the graph: (agent, obs, the variant beyond the frozen settings, what it takes away)."""
-CONTROL_TASKS = ("shell-pick", "pick-place")
-
-
 def controls_table(runs: list[Run]) -> Table:
     """Per control task and robot, each control's success and final score (mean [95 % CI], n seeds): what the
     graph's memory, its updates, its edges and its training each add (docs/architecture.md §5)."""
@@ -341,12 +335,13 @@ def controls_table(runs: list[Run]) -> Table:
     clean = [r for r in runs if r.noise in ("", "clean")]  # the noise ablation has its own table
     for task in CONTROL_TASKS:
         for robot in sorted({r.robot for r in runs}) or ["franka"]:
-            for agent, obs, extra, removes in CONTROLS:
+            for c in CONTROLS:
+                agent, obs, extra = c.agent, c.obs, c.switch
                 key = (agent, obs, task, robot, ", ".join(p for p in (frozen_variant(agent, task), extra) if p))
                 cell = [r for r in clean if (r.agent, r.obs, r.task, r.robot, r.variant) == key]
                 succ, fin = _task_stat(cell, task, "success"), _task_stat(cell, task, "final_score")
                 label = f"{agent} [{extra}]" if extra else agent
-                rows.append([task, robot, label, removes, _fmt(mean_ci(succ) if succ else None, len(succ)),
+                rows.append([task, robot, label, c.takes_away, _fmt(mean_ci(succ) if succ else None, len(succ)),
                              _fmt(mean_ci(fin) if fin else None, len(fin))])  # fmt: skip
     header = ["task", "robot", "agent", "takes away", "Succ. %", "Final"]
     return "Controls: what each part of the graph adds", header, rows

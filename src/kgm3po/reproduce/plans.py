@@ -91,6 +91,42 @@ class Plan:
     about: str = ""
 
 
+@dataclass(frozen=True)
+class Control:
+    """One control of the graph: an agent with one switch beyond the frozen settings (none: the grid's own cell,
+    the reference the others are read against), and how many seeds each task gets."""
+
+    agent: str
+    obs: str
+    switch: str
+    """A ``--set`` value (``""``: none); also how the report names the run's variant (``run_variant``)."""
+    tag: str
+    """The switch in run directory names (``kg-m3po-camera-kg-shell-pick-franka-static-s0``)."""
+    takes_away: str
+    """What the switch removes, in the controls table."""
+    seeds: tuple[tuple[str, int], ...]
+    """(task, seeds) the plan runs; a task not named is not run (the table still has the row)."""
+
+
+CONTROL_TASKS = ("shell-pick", "pick-place")
+"""Where the controls run: shell-pick (only memory finds the target) and pick-place (the grasped cube moves)."""
+CONTROLS: tuple[Control, ...] = (
+    Control("kg-m3po", "camera+kg", "", "", "nothing: the live graph, its edges, the GNN trained end to end",
+            (("shell-pick", 3), ("pick-place", 3))),
+    Control("kg-m3po", "camera+kg", "kg.updates=static", "static",
+            "the updates: the reset's graph for the whole episode", (("shell-pick", 1), ("pick-place", 3))),
+    Control("kg-m3po", "camera+kg", "kg.relations.enabled=False", "no-relations", "the edges: nodes only",
+            (("shell-pick", 1),)),
+    Control("kg-m3po", "camera+kg", "freeze_gnn=True", "frozen-gnn",
+            "the GNN's training: frozen at its initialisation", (("shell-pick", 1),)),
+    Control("kg-m3po", "camera+kg", "kg.source=ground_truth", "ground-truth", "perception: simulator boxes instead",
+            ()),
+    Control("m3po", "camera", "memory=gru", "gru", "the graph, for a GRU memory over the camera stream",
+            (("shell-pick", 3),)),
+    Control("m3po", "camera", "", "", "the graph and every memory", (("shell-pick", 3),)),
+)  # fmt: skip
+"""The controls of the graph and the runs the ``controls`` plan makes of them (``kgm3po reproduce controls``)."""
+
 M3PO_PAIR = (("m3po", "camera"), ("kg-m3po", "camera+kg"))
 ALL_PAIRS = M3PO_PAIR + tuple((a, o) for a in BASELINES for o in ("camera", "camera+kg"))
 PLANS: dict[str, Plan] = {
@@ -115,6 +151,7 @@ PLANS: dict[str, Plan] = {
         Plan("noise", ("open-cabinet",), (("kg-m3po", "camera+kg"),), ("clean", "low", "high"), about="graph noise"),
         Plan("generalisation", (), (), evaluate_only=True, about="finished runs evaluated on the novel split"),
         Plan("cost", ("pick-cube",), ALL_PAIRS, cost=True, about="throughput and wall-clock per agent and regime"),
+        Plan("controls", CONTROL_TASKS, M3PO_PAIR, about="what the graph's memory, updates, edges and training add"),
     )
 }
 
@@ -132,12 +169,17 @@ class RunSpec:
     budget: Budget
     steps: int
     noise: str = ""
+    switch: str = ""
+    """A control's ``--set`` value (``Control.switch``)."""
+    tag: str = ""
+    """The control's name in the directory name."""
     extra: tuple[str, ...] = field(default=(), compare=False)
 
     @property
     def name(self) -> str:
         noise = f"-noise-{self.noise}" if self.noise else ""
-        return f"{self.agent}-{self.obs.replace('+', '-')}-{self.task}-{self.robot}{noise}-s{self.seed}"
+        tag = f"-{self.tag}" if self.tag else ""
+        return f"{self.agent}-{self.obs.replace('+', '-')}-{self.task}-{self.robot}{noise}{tag}-s{self.seed}"
 
     def directory(self, out: Path) -> Path:
         return Path(out) / self.plan / self.name
@@ -156,6 +198,8 @@ class RunSpec:
                 args += ["--set", value]
         if self.noise:
             args += ["--set", f"kg.noise={self.noise}"]
+        if self.switch:
+            args += ["--set", self.switch]
         return [*args, *self.extra, "--out", str(run_dir)]
 
 
@@ -167,7 +211,8 @@ def grid(
     tasks: list[str] | None = None,
     agents: list[str] | None = None,
 ) -> list[RunSpec]:
-    """The runs of ``plan`` at ``budget``: seeds ``0..seeds-1``, filtered by ``tasks`` and agent names."""
+    """The runs of ``plan`` at ``budget``: seeds ``0..seeds-1`` (for ``controls``, at most each control's own
+    count), filtered by ``tasks`` and agent names."""
     if plan not in PLANS:
         raise unknown("plan", plan, PLANS)
     if budget not in BUDGETS:
@@ -185,6 +230,14 @@ def grid(
     if p.cost:
         steps = max(int(b.steps * b.cost_fraction), b.num_envs * 8)
     out = []
+    if plan == "controls":
+        for c in CONTROLS:
+            for task, n in c.seeds:
+                if (tasks and task not in tasks) or (agents and c.agent not in agents):
+                    continue
+                for seed in range(min(n, seeds)):
+                    out.append(RunSpec(plan, c.agent, c.obs, task, robot, seed, b, steps, switch=c.switch, tag=c.tag))
+        return out
     for task in p.tasks:
         if tasks and task not in tasks and not (task == "all" and tasks):
             continue
