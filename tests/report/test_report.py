@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from kgm3po.cli.main import _settings
-from kgm3po.report.build import Run, controls_table, provenance_line, run_variant, stage_table
+from kgm3po.report.build import Run, controls_table, cost_table, provenance_line, run_variant, stage_table
 from kgm3po.reproduce.plans import CONTROLS
 from kgm3po.train.frozen import FROZEN
 from kgm3po.train.trainer import training_reward_weights
@@ -69,3 +69,16 @@ def test_each_controls_switch_is_found_by_the_controls_table(control):
     agent, kg = _settings([control.switch] if control.switch else [])
     cfg = {"agent": control.agent, "task": "shell-pick", **FROZEN, "agent_config": agent, "kg": kg}
     assert run_variant(cfg) == control.switch
+
+
+def test_cost_rows_leave_resumed_runs_out_and_show_measured_cpu_hours():
+    def run(seed: int, wall: float, resumed: list[int], cpu: float | None) -> Run:
+        summary = {"wall_s": wall, "core_hours": wall * 2 / 3600, "steps_per_s": 500_000 / wall,
+                   "resumed_from": resumed, "cpu_hours": cpu}  # fmt: skip
+        return Run(Path(f"r{seed}"), "m3po", "camera", "pick-cube", "franka", seed, "", [], summary)
+
+    runs = [run(0, 3600.0, [], None), run(1, 7200.0, [], 1.5), run(2, 100.0, [250_000], 2.5)]
+    _, header, rows = cost_table(runs)
+    row = dict(zip(header, rows[0], strict=True))
+    assert row["n"] == "2" and row["wall s"] == "5400" and row["left out"] == "1 resumed"
+    assert row["CPU-h"] == "2.00 (n=2)"  # measured over every segment, so a resumed run counts here

@@ -14,7 +14,16 @@ from pathlib import Path
 
 import pytest
 
-from kgm3po.reproduce.grid import GridBusyError, dry_run, grid_lock, locate, run_state
+from kgm3po.reproduce.grid import (
+    EVAL_OVERHEAD,
+    SPS_SIDE_BY_SIDE,
+    GridBusyError,
+    core_hours,
+    dry_run,
+    grid_lock,
+    locate,
+    run_state,
+)
 from kgm3po.reproduce.plans import PLANS, grid
 from tests.train.processes import descendants, is_ray, wait_gone
 
@@ -61,6 +70,10 @@ def test_dry_run_reports_state_and_core_hours(tmp_path: Path):
     assert lines[0].startswith("partial") and lines[1].startswith("missing") and "core-h" in lines[0]
     assert lines[-1].startswith("6 runs: 0 done, 6 to run, about")  # 3 PO tasks × {M3PO, KG-M3PO}
     assert run_state(tmp_path / "nowhere") == "missing"
+    one = {(s.agent, s.task): s for s in grid("single-task", "cpu", seeds=1)}
+    measured = SPS_SIDE_BY_SIDE[("kg-m3po", "pick-cube")]  # one core of two, at the measured throughput
+    assert core_hours(one[("kg-m3po", "pick-cube")]) == pytest.approx(500_000 / measured * EVAL_OVERHEAD / 3600)
+    assert core_hours(one[("sac", "pick-cube")]) > 0  # no side-by-side figure: alone on 2 cores
 
 
 def test_a_finished_run_counts_wherever_it_lies_under_out(tmp_path: Path):

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from kgm3po.train.checkpoint import load_checkpoint
+
 FAST = ["--workers", "0", "--set", "rollout=8", "--set", "size=tiny", "--update-threads", "1", "--no-overlap"]
 """Tiny-run settings; overlapped collection is left to ``test_overlap.py`` (Ray's start-up would dominate)."""
 TINY = ["--num-envs", "2", "--eval-episodes", "1", *FAST]
@@ -119,6 +121,12 @@ def test_resume_after_sigkill_and_corrupted_checkpoint(tmp_path: Path, cli):
     kgm3po(*args, "--resume")
     summary = json.loads((run / "eval.json").read_text())
     assert summary["step"] == end and summary["resumed_from"] == [saved[-1]]  # lost < one checkpoint interval
+    before = load_checkpoint(ckpts / f"ckpt_{saved[-1]:010d}.pt")["spent"]  # the killed segment's cost so far
+    spent = summary["spent"]  # both segments: the first's from the checkpoint, plus this one's
+    assert before["wall_s"] > 0 and spent["wall_s"] == pytest.approx(before["wall_s"] + summary["wall_s"], abs=0.02)
+    assert spent["cpu_s"] > before["cpu_s"] > 0 and spent["elapsed_s"] > spent["wall_s"]
+    record = json.loads((run / "summary.json").read_text())
+    assert record["cpu_hours"] == round(spent["cpu_s"] / 3600, 3) and record["resumed_from"] == [saved[-1]]
     assert json.loads((run / "config.json").read_text())["steps"] == end
     # a corrupted newest checkpoint gives one clear line naming the file
     newest = sorted(ckpts.glob("ckpt_*.pt"))[-1]

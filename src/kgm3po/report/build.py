@@ -140,10 +140,13 @@ def load_runs(paths: list[Path]) -> list[Run]:
         if not rows:
             continue
         summary = read_json(d / "summary.json") if (d / "summary.json").is_file() else {}
+        if summary and "resumed_from" not in summary and (d / "eval.json").is_file():  # written before it had one
+            summary["resumed_from"] = read_json(d / "eval.json").get("resumed_from", [])
         if not summary:
             per_task = run_summary(d, THRESHOLD)
             final = read_json(d / "eval.json") if (d / "eval.json").is_file() else {}
-            summary = {"success": final.get("success_rate"), "tasks": per_task, "wall_s": final.get("wall_s")}
+            summary = {"success": final.get("success_rate"), "tasks": per_task, "wall_s": final.get("wall_s"),
+                       "resumed_from": final.get("resumed_from", [])}  # fmt: skip
         novel = read_json(d / "eval-novel.json") if (d / "eval-novel.json").is_file() else None
         noise = (cfg.get("kg") or {}).get("noise", "clean") if cfg.get("obs") == "camera+kg" else ""
         runs.append(
@@ -361,23 +364,31 @@ def provenance_line(runs: list[Run]) -> str:
 
 
 def cost_table(runs: list[Run]) -> Table:
+    """Per cell, the mean training wall-clock, core-hours (that wall-clock × the machine's cores: a machine
+    shared by two runs counts twice), measured CPU-hours (``train.cost``) and env-steps/s of the runs that
+    were not resumed (a resumed run's wall-clock is its last segment's); ``n`` counts them, and the runs left
+    out for resuming are named in the last column."""
     rows, sps = [], defaultdict(list)
-    for (agent, obs, task, robot, _), cell in sorted(_by_group(runs).items()):
+    for (agent, obs, task, robot, _), group in sorted(_by_group(runs).items()):
+        cell = [r for r in group if not r.summary.get("resumed_from")]
+        resumed = len(group) - len(cell)
         wall = [float(r.summary.get("wall_s") or 0) for r in cell]
         hours = [float(r.summary.get("core_hours") or 0) for r in cell]
+        cpu = [float(r.summary["cpu_hours"]) for r in group if r.summary.get("cpu_hours") is not None]
         rate = [float(r.summary["steps_per_s"]) for r in cell if r.summary.get("steps_per_s")]
         sps[(agent, obs)] += rate
-        rows.append([agent, obs, task, robot, str(len(cell)), f"{np.mean(wall):.0f}", f"{np.mean(hours):.2f}",
-                     f"{np.mean(rate):.0f}" if rate else "n/a"])  # fmt: skip
+        rows.append([agent, obs, task, robot, str(len(cell)), f"{np.mean(wall):.0f}" if cell else "n/a",
+                     f"{np.mean(hours):.2f}" if cell else "n/a", f"{np.mean(cpu):.2f} (n={len(cpu)})" if cpu else "n/a",
+                     f"{np.mean(rate):.0f}" if rate else "n/a", f"{resumed} resumed" if resumed else ""])  # fmt: skip
     for agent in BASELINES:
         cam, kg = sps.get((agent, "camera")), sps.get((agent, "camera+kg"))
         if cam and kg:
-            rows.append([agent, "kg / camera", "", "", "", "", "", f"{np.mean(cam) / np.mean(kg):.2f}× slower"])
+            rows.append([agent, "kg / camera", "", "", "", "", "", "", f"{np.mean(cam) / np.mean(kg):.2f}× slower", ""])
     cam, kg = sps.get(("m3po", "camera")), sps.get(("kg-m3po", "camera+kg"))
     if cam and kg:
-        rows.append(["kg-m3po / m3po", "", "", "", "", "", "", f"{np.mean(cam) / np.mean(kg):.2f}× slower"])
-    header = ["agent", "obs", "task", "robot", "n", "wall s", "core-h", "env-steps/s"]
-    return "Cost per run (training wall-clock, core-hours, throughput)", header, rows
+        rows.append(["kg-m3po / m3po", "", "", "", "", "", "", "", f"{np.mean(cam) / np.mean(kg):.2f}× slower", ""])
+    header = ["agent", "obs", "task", "robot", "n", "wall s", "core-h", "CPU-h", "env-steps/s", "left out"]
+    return "Cost per run (training wall-clock, core-hours, measured CPU-hours, throughput)", header, rows
 
 
 # ---------------------------------------------------------------- curves

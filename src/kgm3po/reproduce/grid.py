@@ -43,10 +43,27 @@ SPS_2_CORES = {
     ("dreamerv3", "camera"): 110.0,
     ("dreamerv3", "camera+kg"): 85.0,
 }
-"""Training env-steps/s on a 2-core machine, for the core-hour estimates of ``--dry-run`` (evaluations add
-about a tenth). Measured with ``benchmarks/bench_train.py`` where BENCHMARKS.md has a figure, else
-scaled from the env throughput of the regime; an estimate, not a promise."""
-EVAL_OVERHEAD = 1.1
+"""Training env-steps/s of one run alone on a 2-core machine, for the core-hour estimates of ``--dry-run``
+where ``SPS_SIDE_BY_SIDE`` has no figure. Measured with ``benchmarks/bench_train.py`` where BENCHMARKS.md has
+a figure, else scaled from the env throughput of the regime; an estimate, not a promise."""
+SPS_SIDE_BY_SIDE = {
+    ("kg-m3po", "open-cabinet"): 59.0,
+    ("m3po", "open-cabinet"): 73.8,
+    ("kg-m3po", "pick-cube"): 90.0,
+    ("m3po", "pick-cube"): 117.4,
+    ("kg-m3po", "pick-place"): 82.0,
+    ("m3po", "pick-place"): 105.5,
+    ("kg-m3po", "po-pick-place"): 89.8,
+    ("m3po", "po-pick-place"): 154.0,
+    ("kg-m3po", "shell-pick"): 59.4,
+    ("m3po", "shell-pick"): 111.5,
+}
+"""Measured training env-steps/s of the committed ``cpu``-budget runs, by (agent, task): the median over
+seeds of runs made two side by side on 2 cores, so each held one core
+(``python benchmarks/bench_grid_cost.py`` prints them; BENCHMARKS.md "Reproduction grid")."""
+EVAL_OVERHEAD = 1.04
+"""Elapsed time over training wall-clock of a ``cpu``-budget run (its evaluations): 1.02-1.06 in the grid's
+logs."""
 NOVEL_EPISODES = 50
 
 
@@ -104,9 +121,15 @@ def run_state(run_dir: Path) -> str:
 
 
 def core_hours(spec: RunSpec) -> float:
-    """Estimated core-hours of one run from its budget and the measured throughput of its agent."""
-    sps = SPS_2_CORES.get((spec.agent, spec.obs), 150.0)
-    return spec.steps / sps * 2 * EVAL_OVERHEAD / 3600
+    """Estimated core-hours of one run: at its (agent, task)'s measured throughput on one core of two
+    (``SPS_SIDE_BY_SIDE``; a task without a figure: the agent's median there), else alone on 2 cores."""
+    side = [v for (agent, _), v in SPS_SIDE_BY_SIDE.items() if agent == spec.agent]
+    sps = SPS_SIDE_BY_SIDE.get((spec.agent, spec.task))
+    if sps is None and side:
+        sps = sorted(side)[len(side) // 2]
+    if sps is not None:
+        return spec.steps / sps * EVAL_OVERHEAD / 3600
+    return spec.steps / SPS_2_CORES.get((spec.agent, spec.obs), 150.0) * 2 * EVAL_OVERHEAD / 3600
 
 
 def dry_run(specs: list[RunSpec], out: Path) -> list[str]:
@@ -119,7 +142,8 @@ def dry_run(specs: list[RunSpec], out: Path) -> list[str]:
         done += state == "done"
         todo += 0.0 if state == "done" else hours
         lines.append(f"{state:8s} {hours:8.2f} core-h  {where}")
-    lines.append(f"{len(specs)} runs: {done} done, {len(specs) - done} to run, about {todo:.1f} core-hours left")
+    lines.append(f"{len(specs)} runs: {done} done, {len(specs) - done} to run, about {todo:.1f} core-hours left "
+                 f"(about {todo / 2:.1f} h two side by side on 2 cores)")  # fmt: skip
     return lines
 
 

@@ -36,14 +36,16 @@ def run_summary(run: Path, threshold: float = 600.0) -> dict[str, dict[str, floa
 
 def run_record(run: Path, threshold: float = 600.0) -> dict[str, Any]:
     """``summary.json`` of a finished run: ``run_summary`` per task plus its mean over tasks, the final
-    success, wall-clock, core-hours, env-steps/s and the shares of env stepping, acting, planning and updates,
-    the code's commit and the machine."""
+    success, wall-clock, env-steps/s and the shares of env stepping, acting, planning and updates (the last
+    segment's), ``core_hours`` (that wall-clock × the machine's cores: what it held, alone), ``cpu_hours``
+    (measured over every segment, ``train.cost``), the code's commit and the machine."""
     cfg = load_config(run)
     per_task = run_summary(run, threshold)
     final = read_json(Path(run) / "eval.json") if (Path(run) / "eval.json").is_file() else {}
     key = f"steps_to_{threshold:.0f}"
     reached = [t[key] for t in per_task.values() if t[key] is not None]
     wall = float(final.get("wall_s", 0.0))
+    spent = final.get("spent")
     cores = os.cpu_count() or 1
     return {
         "agent": cfg["agent"],
@@ -58,6 +60,9 @@ def run_record(run: Path, threshold: float = 600.0) -> dict[str, Any]:
         key: max(reached) if reached and len(reached) == len(per_task) else None,
         "wall_s": wall,
         "core_hours": round(wall * cores / 3600, 3),
+        "cpu_hours": round(spent["cpu_s"] / 3600, 3) if spent else None,
+        "elapsed_s": spent["elapsed_s"] if spent else None,
+        "resumed_from": final.get("resumed_from", []),
         "steps_per_s": final.get("steps_per_s"),
         "time_shares": final.get("time_shares"),
         "tasks": per_task,

@@ -39,6 +39,7 @@ from kgm3po.tasks import TASK_ORDER, check_split, task_class
 from kgm3po.tasks.curriculum import describe, preset_terms, without_pinned
 from kgm3po.train.checkpoint import CheckpointManager, capture_rng, load_checkpoint, restore_rng, save_checkpoint
 from kgm3po.train.collect import VectorCollector
+from kgm3po.train.cost import RunCost
 from kgm3po.train.frozen import FROZEN, FROZEN_ON
 from kgm3po.train.run_dir import check_resume, load_config, make_run_dir, save_config, write_json
 from kgm3po.train.run_log import RunLogger
@@ -328,6 +329,8 @@ class _Progress:
     resets: int
     """How often the run was resumed (the collector's seed moves on with it)."""
     resumed_from: list[int] = field(default_factory=list)
+    cost: RunCost = field(default_factory=RunCost.fresh)
+    """Wall-clock and CPU time so far, this segment and the ones before (``train.cost``)."""
 
 
 def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) -> Path:
@@ -341,6 +344,7 @@ def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) ->
             state["next_ckpt"],
             state["resets"] + 1,
             [*state["resumed_from"], state["step"]],
+            RunCost(state.get("spent")),
         )
         restore_rng(state["rng"])
         rng.bit_generator.state = state["trainer_rng"]
@@ -406,6 +410,7 @@ def _train_until_budget(cfg, agent, collector, log, ckpts, rng, prog: _Progress,
         timing["act_s"] = collector.act_s
         timing["plan_s"] = collector.plan_s
         timing["steps"] = prog.step - step_start
+        prog.cost.busy_s = timing["collect_s"] + timing["update_s"]
         sps = (prog.step - step_start) / (time.perf_counter() - t_start)
         metrics.update(
             steps_per_s=sps,
@@ -462,7 +467,8 @@ def time_shares(timing: dict) -> dict[str, float]:
 
 
 def _summary(prog: _Progress, final: dict, timing: dict, reset_failures: int) -> dict:
-    """``eval.json``: the final evaluation and where the time went."""
+    """``eval.json``: the final evaluation and where this segment's time went (a resumed run's last segment);
+    ``spent`` sums every segment's wall-clock, elapsed and CPU time (``train.cost``)."""
     busy = timing["collect_s"] + timing["update_s"]
     return {
         "step": prog.step,
@@ -479,6 +485,7 @@ def _summary(prog: _Progress, final: dict, timing: dict, reset_failures: int) ->
         "update_s": round(timing["update_s"], 2),
         "time_shares": {k: round(v, 3) for k, v in time_shares(timing).items()},
         "steps_per_s": round(timing["steps"] / max(busy, 1e-9), 1),
+        "spent": prog.cost.total(),
         "reset_failures": reset_failures,
     }
 
@@ -510,6 +517,7 @@ def _state(agent, rng, prog: _Progress) -> dict:
         "next_eval": prog.next_eval,
         "next_ckpt": prog.next_ckpt,
         "resets": prog.resets,
+        "spent": prog.cost.total(),
         "rng": capture_rng(),
         "trainer_rng": rng.bit_generator.state,
     }
