@@ -135,10 +135,20 @@ def _task_robot(p: argparse.ArgumentParser, default_task: str | None = "pick-cub
 
 
 def _graph_args(p: argparse.ArgumentParser) -> None:
-    from kgm3po.knowledge import GRAPH_SOURCES, NOISE_PRESETS
+    p.add_argument("--set", action="append", default=[], metavar="kg.KEY=VALUE",
+                   help="a scene-graph setting, spelled as for train (kg.source=ground_truth, kg.noise=low, "
+                   "kg.perception.stale_share=0.5)")  # fmt: skip
 
-    p.add_argument("--source", type=_choice("graph source", list(GRAPH_SOURCES)), default="perception")
-    p.add_argument("--noise", type=_choice("graph noise preset", list(NOISE_PRESETS)), default="clean")
+
+def _graph_settings(pairs: list[str]) -> dict:
+    """``--set kg.*`` pairs of ``graph`` / ``graph-eval``, built and checked once into the graph's settings."""
+    from kgm3po.knowledge.config import kg_config
+
+    agent, kg = _settings(pairs)
+    if agent:
+        raise UsageError(f"graph commands take only kg.* settings, got {', '.join(agent)}")
+    kg_config(kg)  # a bad key or value: one line, before any env is built
+    return kg
 
 
 def _env_kwargs(args: argparse.Namespace) -> dict:
@@ -402,7 +412,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> None:
 def _cmd_graph(args: argparse.Namespace) -> None:
     from kgm3po.measure.graph_quality import record_graph
 
-    kg = {"source": args.source, "noise": args.noise}
+    kg = _graph_settings(args.set)
     res = record_graph(args.task, args.robot, args.seed, args.steps, args.out, kg=kg, **_env_kwargs(args))
     print(
         f"wrote {res['steps'] + 1} graphs and graph_first.png / graph_last.png to {res['out']} (goal: {res['goal']!r})"
@@ -412,7 +422,7 @@ def _cmd_graph(args: argparse.Namespace) -> None:
 def _cmd_graph_eval(args: argparse.Namespace) -> None:
     from kgm3po.measure.graph_quality import evaluate_graph
 
-    kg = {"source": args.source, "noise": args.noise}
+    kg = _graph_settings(args.set)
     res = evaluate_graph(
         args.task, args.robot, args.episodes, args.seed, args.policy, kg=kg, progress=not args.json, **_env_kwargs(args)
     )

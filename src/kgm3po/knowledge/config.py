@@ -9,7 +9,7 @@ from kgm3po.knowledge.amodal import AmodalConfig
 from kgm3po.knowledge.noise import noise_preset
 from kgm3po.knowledge.perception import PerceptionConfig
 from kgm3po.knowledge.relations import RelationConfig
-from kgm3po.settings import Bounds, override, validate
+from kgm3po.settings import Bounds, override, unknown, validate
 
 UPDATES = ("live", "static")
 """How the graph changes after its reset build (``KGConfig.updates``)."""
@@ -44,12 +44,12 @@ class KGConfig:
     choices: ClassVar[dict[str, tuple[Any, ...]]] = {"updates": UPDATES}
 
     def __post_init__(self) -> None:
-        validate(self)
-        if self.n_max < 2:
-            raise ValueError(f"n_max must be >= 2 (the end-effector and one object), got {self.n_max}")
-        if self.refresh_every < 1:
-            raise ValueError(f"refresh_every must be >= 1, got {self.refresh_every}")
-        noise_preset(self.noise)  # an unknown preset fails where the config is made, not in an env worker
+        validate(self)  # n_max >= 2: the end-effector and one object
+        noise_preset(self.noise)  # an unknown preset or source fails where the config is made, not in a worker
+        from kgm3po.knowledge.sources import GRAPH_SOURCES  # the registry (sources may be added at run time)
+
+        if self.source not in GRAPH_SOURCES:
+            raise unknown("graph source", self.source, GRAPH_SOURCES, "sources")
 
 
 def kg_config(value: KGConfig | dict[str, Any] | None) -> KGConfig:
