@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
+from kgm3po.envs import make_env
 from kgm3po.tasks.rewards import RewardContext, RewardManager, default_terms, failure, holding
 
 
@@ -73,3 +74,27 @@ def test_failure_is_off_in_the_task_and_paid_once_when_weighted():
     assert mgr.compute(_ctx())[1]["failure"] == 0.0
     assert mgr.compute(_ctx(failure=1.0))[1]["failure"] == pytest.approx(-10.0)
     assert failure(RewardContext(prev={}, cur={}, action=np.zeros(7), q_prev=np.zeros(7), q_cur=np.zeros(7)), {}) == 0
+
+
+def test_milestones_pay_each_event_once_per_episode_and_take_nothing_back_at_a_release():
+    """Along the pick-place expert the ``events`` increments sum to 0 (the grasp and the carry over the bin
+    both end at the release); the ``milestones`` pay each event's beta once and are never negative."""
+    env = make_env("pick-place", "franka", obs_mode="state", reward_weights={"milestones": 1.0})
+    beta = env.rewards.terms["events"].params
+    assert env.rewards.terms["milestones"].params == beta and set(beta) == {"grasped", "over_bin"}
+    solved = 0
+    for seed in range(3):
+        env.reset(seed=seed)
+        expert, done, paid, events = env.task.expert(), False, [], []
+        while not done:
+            _, _, term, trunc, info = env.step(expert.act(env.sim, env.task))
+            paid.append(info["reward_terms"]["milestones"])
+            events.append(info["reward_terms"]["events"])
+            done = term or trunc
+        if not info["success"]:
+            continue
+        solved += 1
+        assert min(paid) >= 0.0 and sum(paid) == pytest.approx(sum(beta.values()))
+        assert min(events) < 0.0 and sum(events) == pytest.approx(0.0)  # given at the grasp, taken at the release
+    assert solved >= 2
+    assert RewardManager(default_terms({"grasped": 1.0})).terms["milestones"].weight == 0.0  # off in the task

@@ -218,7 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
     _graph_args(ge)
 
     from kgm3po.agents import AGENTS
-    from kgm3po.train.trainer import TrainConfig
+    from kgm3po.train.trainer import SHAPINGS, TrainConfig
 
     tr = sub.add_parser("train", help="train an agent; writes a run directory (config, CSV, TensorBoard, checkpoints)")
     option = _config_options(tr, TrainConfig)  # defaults and help from the config; its bounds check the ranges
@@ -240,7 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a setting, dotted keys into nested ones: agent settings (planner=false, plan.horizon=3) or the "
         "scene graph's under kg. (kg.noise=high, kg.source=ground_truth)",
     )
-    option("shaping", _choice("shaping", ["levels", "staged"]))
+    option("shaping", _choice("shaping", list(SHAPINGS)))
     tr.add_argument(
         "--reward-weight",
         action="append",

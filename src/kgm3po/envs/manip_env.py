@@ -92,6 +92,8 @@ class ManipulationEnv(gym.Env):
         self.sim = MujocoBackend(scene, controller)
         self.task.bind(self.sim)
         self.rewards = RewardManager(self.task.reward_terms())
+        self._best: dict[str, float] = {}
+        """Each milestone event's best value this episode (the ``milestones`` reward term reads it)."""
         for name, weight in (reward_weights or {}).items():
             self.rewards.set_weight(name, weight)
         terms = self.task.event_terms(randomisation) if isinstance(randomisation, str) else list(randomisation)
@@ -147,6 +149,7 @@ class ManipulationEnv(gym.Env):
             self._reset_scene(seeded=False)  # the expert failed before the drawn stage: the task's own reset
         self._steps = 0
         self._goal_vec = embed(self.task.goal).astype(np.float32)
+        self._best = {}
         self._eval = self._evaluate()
         return self._observation(reset=True), self._info({})
 
@@ -181,6 +184,10 @@ class ManipulationEnv(gym.Env):
         """The task's quantities plus ``stage`` (``stage_index``), ``staged_potential`` and the number of
         ``stages`` (what the ``staged`` reward term reads)."""
         q = self.task.evaluate(self.sim)
+        term = self.rewards.terms.get("milestones")
+        for k in term.params if term is not None else ():  # each event's best value this episode
+            self._best[k] = max(self._best.get(k, float(q[k])), float(q[k]))
+            q[f"ever_{k}"] = self._best[k]
         stages = self.task.stages
         q["stage"] = float(stage_index(stages, q))
         q["staged_potential"] = staged_potential(stages, q)

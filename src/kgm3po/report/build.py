@@ -39,7 +39,7 @@ from kgm3po.train.frozen import FROZEN
 from kgm3po.train.run_dir import load_config, read_json
 from kgm3po.train.run_log import read_metrics
 from kgm3po.train.summary import run_summary
-from kgm3po.train.trainer import training_reward_weights
+from kgm3po.train.trainer import SHAPINGS, training_reward_weights
 
 THRESHOLD = 600.0
 BOOTSTRAP_REPS = 2000
@@ -100,10 +100,12 @@ def run_variant(cfg: dict[str, Any]) -> str:
     weights = cfg.get("reward_weights") or {}
     if gamma is not None and tasks[0] in TASK_ORDER:  # weights of a named shaping are named by it
         base = training_reward_weights(gamma, tasks)
-        staged = training_reward_weights(gamma, tasks, "staged")
-        if all(weights.get(k) == v for k, v in staged.items()):
-            base = staged
-            parts.append("shaping=staged")
+        for shaping in SHAPINGS[1:]:
+            named = training_reward_weights(gamma, tasks, shaping)
+            if all(weights.get(k) == v for k, v in named.items()):
+                base = named
+                parts.append(f"shaping={shaping}")
+                break
         parts += [f"reward.{k}={v}" for k, v in sorted(weights.items()) if base.get(k) != v]
     return ", ".join(parts)
 

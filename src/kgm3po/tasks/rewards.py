@@ -2,7 +2,7 @@
 
     r = a_succ 1[success] + g_Phi (Phi(s') - Phi(s)) + beta . dpsi - l_a |a_arm|^2 - l_j |q' - q|^2
         - l_c 1[collision] - l_t   (+ w_p proximity(Phi(s')) + w_h 1[grasped(s')] + w_s staged(s')
-        + w_f 1[failure(s')], weights 0 in the task, set for training)
+        + w_m beta . d(max psi so far) + w_f 1[failure(s')], weights 0 in the task, set for training)
 
 Each term is a ``RewardTerm``; its function reads the quantities ``Task.evaluate()`` returned before and
 after the step (plus the action and joint positions). Signed weights live in config, so a task or a
@@ -86,6 +86,15 @@ def events(ctx: RewardContext, params: Mapping[str, float]) -> float:
     return float(sum(beta * (float(ctx.cur[k]) - float(ctx.prev[k])) for k, beta in params.items()))
 
 
+def milestones(ctx: RewardContext, params: Mapping[str, float]) -> float:
+    """The events' increments, each paid once per episode: ``beta`` times the rise of the episode's best value
+    of the event (``ever_<name>``, kept by the env), so a grasp pays when it first happens and letting go,
+    which a place or an uncover needs, takes nothing back. Weight 0 in the task; ``--shaping milestones``
+    weighs it in place of ``events``, whose increments fall back at every release."""
+    best = [(ctx.cur.get(f"ever_{k}", 0.0), ctx.prev.get(f"ever_{k}", 0.0), beta) for k, beta in params.items()]
+    return float(sum(beta * (float(now) - float(before)) for now, before, beta in best))
+
+
 def action_l2(ctx: RewardContext, params: Mapping[str, float]) -> float:
     """|a_arm|^2: the squared TCP motion command, the last (gripper) entry left out.
 
@@ -140,6 +149,7 @@ def default_terms(events_beta: Mapping[str, float], success_weight: float = 10.0
         RewardTerm("holding", holding, 0.0),
         RewardTerm("staged", staged, 0.0),
         RewardTerm("events", events, 1.0, dict(events_beta)),
+        RewardTerm("milestones", milestones, 0.0, dict(events_beta)),
         RewardTerm("action", action_l2, -0.01),
         RewardTerm("joint_motion", joint_motion_l2, -0.01),
         RewardTerm("collision", collision, -0.5),

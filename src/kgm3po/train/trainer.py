@@ -76,7 +76,7 @@ advantage), and a share below 1 keeps hovering at the goal worth less than succe
 the discount: 0.5 each for γ 0.8 (PPO, M3PO), 0.025 each for 0.99 (runs behind it: BENCHMARKS.md)."""
 
 
-SHAPINGS = ("levels", "staged")
+SHAPINGS = ("levels", "staged", "milestones")
 """How the training envs shape the reward (``TrainConfig.shaping``)."""
 
 
@@ -85,13 +85,17 @@ def training_reward_weights(gamma: float, tasks: list[str], shaping: str = "leve
     task's formula plus ``proximity`` and ``holding``, each ``LEVEL_SHARE * success * (1 - gamma) / 2``.
     ``staged``: the ``staged`` level in place of ``holding``, and the event increments off: both pay for a
     grasp while it lasts and take it back at a release, and a release is how a place ends (BENCHMARKS.md,
-    "Where runs get stuck"); the potential difference and ``proximity`` keep the reach signal."""
+    "Where runs get stuck"); the potential difference and ``proximity`` keep the reach signal.
+    ``milestones``: ``levels`` with each event increment paid once per episode (``milestones``) instead of
+    ``events``, so letting go of a cover or of a placed cube takes no event back."""
     if shaping not in SHAPINGS:
         raise unknown("shaping", shaping, SHAPINGS)
     success = min(t.weight for task in tasks for t in task_class(task)().reward_terms() if t.name == "success")
     w = round(LEVEL_SHARE * success * (1.0 - gamma) / 2, 6)
     if shaping == "staged":
         return {"proximity": w, "holding": 0.0, "events": 0.0, "staged": w}
+    if shaping == "milestones":
+        return {"proximity": w, "holding": w, "events": 0.0, "milestones": 1.0}
     return {"proximity": w, "holding": w}
 
 
@@ -130,7 +134,8 @@ class TrainConfig:
     """Domain randomisation of the envs: ``default`` (every term on) or ``none``."""
     shaping: str = "levels"
     """Training-reward shaping (``training_reward_weights``): ``levels`` (the task's potential and events plus
-    the proximity and holding levels) or ``staged`` (the staged level in place of holding, no events)."""
+    the proximity and holding levels), ``staged`` (the staged level in place of holding, no events) or
+    ``milestones`` (as ``levels``, each event paid once per episode and never taken back)."""
     reward_weights: dict[str, float] = field(default_factory=dict)
     """Training envs' reward-term weight overrides by term name, on top of ``training_reward_weights``
     (evaluation keeps the task's weights, so normalised scores stay comparable); the run's config.json
