@@ -164,7 +164,7 @@ def test_smoke_grid_runs_on_ray_skips_done_runs_resumes_and_reports(tmp_path: Pa
     kept = compact / "single-task" / first.name
     assert not (compact / "single-task" / partial.name).exists()
     assert (kept / "summary.json").is_file() and not (kept / "checkpoints").exists()
-    assert sorted(p.name for p in compact.rglob("*.pt")) == ["policy.pt", "policy.pt"]  # weights only, seed 0
+    assert sorted(p.name for p in compact.rglob("*.pt")) == ["policy.pt", "policy.pt"]  # weights only, one per run
     replay = subprocess.run([sys.executable, "-m", "kgm3po.cli.main", "eval", "--run", str(kept), "--episodes", "1",
                              "--json"], capture_output=True, text=True)  # fmt: skip
     assert replay.returncode == 0 and '"success_rate"' in replay.stdout, replay.stderr[-2000:]

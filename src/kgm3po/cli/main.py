@@ -292,8 +292,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="the reference's tables and curves from run directories or compact results")
     rep.add_argument("runs", type=Path, nargs="+", help="run directories, or folders holding them")
     rep.add_argument("--out", type=Path, required=True, help="output folder (report.md, .tex, .csv, .png, index.html)")
-    rep.add_argument("--export", type=Path, default=None, help="also copy the runs' compact files (config, metrics, "
-                     "eval, summary) here, keeping their layout under the first RUNS folder")  # fmt: skip
+    rep.add_argument("--export", type=Path, default=None, help="also copy the runs' compact files (config, settings, "
+                     "metrics, eval, summary) and trained weights (policy.pt) here, keeping their layout under the "
+                     "first RUNS folder")  # fmt: skip
 
     vis = sub.add_parser("visibility", help="how much a PO task hides: success and target-in-view per policy")
     _task_robot(vis, default_task="shell-pick")

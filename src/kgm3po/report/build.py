@@ -521,10 +521,11 @@ def _html_table(table: Table) -> str:
     return f"<table border=1 cellpadding=3><tr>{head}</tr>{rows}</table>"
 
 
-def export_compact(runs_root: Path, dest: Path, policy_seed: int | None = 0) -> list[Path]:
-    """Copy the compact files of every finished run under ``runs_root`` to ``dest``
-    (same relative layout), and the trained weights (``policy.pt``, no optimiser) of those of seed
-    ``policy_seed``. A run still in progress is left out: its cell stays ``not run`` until it finishes."""
+def export_compact(runs_root: Path, dest: Path, policies: bool = True) -> list[Path]:
+    """Copy the compact files of every finished run under ``runs_root`` to ``dest`` (same relative layout)
+    and, with ``policies``, each run's trained weights (``policy.pt``, no optimiser: 2-3 MB for M3PO and
+    KG-M3PO), so that every committed cell replays. A run still in progress is left out: its cell stays
+    ``not run`` until it finishes."""
     from kgm3po.train.trainer import POLICY_NAME, export_policy
 
     written = []
@@ -537,8 +538,7 @@ def export_compact(runs_root: Path, dest: Path, policy_seed: int | None = 0) -> 
         for name in COMPACT_FILES:
             if (run / name).is_file():
                 (target / name).write_bytes((run / name).read_bytes())
-        seed = load_config(run).get("seed")
-        if policy_seed is not None and seed == policy_seed:
+        if policies:
             if (run / "checkpoints").is_dir():
                 export_policy(run, target / POLICY_NAME)
             elif (run / POLICY_NAME).is_file():
