@@ -53,6 +53,8 @@ SPS_SIDE_BY_SIDE = {
     ("m3po", "pick-cube"): 117.4,
     ("kg-m3po", "pick-place"): 82.0,
     ("m3po", "pick-place"): 105.5,
+    ("kg-m3po", "po-pick"): 84.6,
+    ("m3po", "po-pick"): 103.7,
     ("kg-m3po", "po-pick-place"): 89.8,
     ("m3po", "po-pick-place"): 154.0,
     ("kg-m3po", "shell-pick"): 59.4,
