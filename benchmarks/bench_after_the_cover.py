@@ -50,9 +50,14 @@ def replay(run: Path, episodes: int) -> list[dict]:
             d = float(q["tcp_to_target"])
             row["closest_after_clear_m"] = round(min(d, row["closest_after_clear_m"] or d), 4)
         if t.done:
-            row.update(steps=t.step, success=bool(q["success"]), failed=bool(q["failure"]),
-                       cover_held_at_end=bool(q["cover_grasped"] > 0), tcp_to_target_end_m=round(float(q["tcp_to_target"]), 4),
-                       gripper_opening_end=round(float(t.obs["proprio"][-1]), 3))  # fmt: skip
+            row.update(
+                steps=t.step,
+                success=bool(q["success"]),
+                failed=bool(q["failure"]),
+                cover_held_at_end=bool(q["cover_grasped"] > 0),
+                tcp_to_target_end_m=round(float(q["tcp_to_target"]), 4),
+                gripper_opening_end=round(float(t.obs["proprio"][-1]), 3),
+            )
 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(EVAL_SEED)
@@ -70,6 +75,7 @@ def main() -> None:
     rows = replay(args.run, args.episodes)
     cleared = [r for r in rows if r["cleared_at_step"] is not None]
     closest = [r["closest_after_clear_m"] for r in cleared]
+    failed = [r["steps"] for r in rows if r["failed"]]
     summary = {
         "episodes": len(rows),
         "cleared": len(cleared),
@@ -77,7 +83,7 @@ def main() -> None:
         "closest_after_clear_m_median": round(statistics.median(closest), 4) if closest else None,
         "came_within_3cm": sum(c <= 0.03 for c in closest),
         "failed": sum(r["failed"] for r in rows),
-        "failed_step_median": statistics.median(r["steps"] for r in rows if r["failed"]) if any(r["failed"] for r in rows) else None,
+        "failed_step_median": statistics.median(failed) if failed else None,
         "cover_held_at_end": sum(r["cover_held_at_end"] for r in rows),
         "gripper_opening_end_median": round(float(np.median([r["gripper_opening_end"] for r in rows])), 3),
         "tcp_to_target_end_m_median": round(float(np.median([r["tcp_to_target_end_m"] for r in rows])), 4),
