@@ -105,6 +105,7 @@ def test_reward_terms_in_info_sum_to_reward(camera_env):
         "holding",
         "staged",
         "events",
+        "milestones",
         "action",
         "joint_motion",
         "collision",
