@@ -34,6 +34,46 @@ def test_workers_match_inline_bit_for_bit():
             np.testing.assert_array_equal(a[k], b[k])
 
 
+def _graph_run(task: str, batched: bool, steps: int) -> list:
+    venv = make_vector_env(task, "franka", num_envs=3, num_workers=0, obs_mode="camera+kg")
+    group = venv._local
+    assert len(group.batched) == 3
+    if not batched:  # each env updates its own graph inside its step, as a lone env does
+        for env in group.batched:
+            env.defer_graph = False
+        group.batched = []
+    rng = np.random.default_rng(1)
+    obs, _ = venv.reset(seed=5)
+    trace = [obs]
+    for _ in range(steps):
+        obs, _r, _term, _trunc, info = venv.step(rng.uniform(-1, 1, (3, 7)))
+        trace.append(obs)
+        if "_final_obs" in info:
+            trace.append([f["graph"] for f in info["final_obs"][info["_final_obs"]]])
+    venv.close()
+    return trace
+
+
+@pytest.mark.parametrize(("task", "steps"), [("pick-cube", 30), ("po-pick-place", 12)])
+def test_batched_graph_steps_match_each_env_stepping_its_own(task, steps):
+    """A worker's one batched graph update gives the observations (final ones at an autoreset included) that
+    each env gives updating its own graph in its step."""
+    alone, batched = _graph_run(task, False, steps), _graph_run(task, True, steps)
+    assert len(alone) == len(batched)
+    for a, b in zip(alone, batched, strict=True):
+        if isinstance(a, list):
+            for ga, gb in zip(a, b, strict=True):
+                for k in ga:
+                    np.testing.assert_array_equal(ga[k], gb[k])
+            continue
+        for k in a:
+            if k == "graph":
+                for g in a[k]:
+                    np.testing.assert_array_equal(a[k][g], b[k][g])
+            else:
+                np.testing.assert_array_equal(a[k], b[k])
+
+
 def test_autoreset_same_step():
     trace, _rewards, dones, finals = _run(2, steps=30, obs_mode="state")
     assert trace[0]["state"].shape[0] == 4

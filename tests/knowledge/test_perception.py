@@ -7,7 +7,6 @@ import pytest
 
 from kgm3po.envs import make_env
 from kgm3po.knowledge.perception import (
-    RAY_CACHE,
     ObjectCloud,
     PerceptionConfig,
     PointFusion,
@@ -185,17 +184,13 @@ def test_a_slender_object_keeps_its_near_side_edge_pixels():
 
 
 def test_per_episode_intrinsics_do_not_grow_the_caches():
-    # the field of view is randomised per episode: caches keyed by intrinsics must stay bounded
-    fusion = PointFusion(PerceptionConfig())
-    for f in np.linspace(30.0, 40.0, 100):
-        fusion._pixel_rays(np.array([[f, 0, 16], [0, f, 16], [0, 0, 1]]), (32, 32))
-    assert len(fusion._rays) <= RAY_CACHE
+    # the field of view is randomised per episode: a cache keyed by intrinsics must stay bounded (the pixel
+    # rays are computed in the gathering kernel, so only the sources' intrinsics are cached)
     env = make_env("pick-cube", "franka", obs_mode="camera+kg")
     try:
         for seed in range(6):
             env.reset(seed=seed)
         source = env.unwrapped.kg.source
         assert len(source._intrinsics) <= 5  # wrist + four scan cameras
-        assert len(source.fusion._rays) <= RAY_CACHE
     finally:
         env.close()

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -138,11 +138,16 @@ class ManipulationEnv(gym.Env):
             spaces["state"] = gym.spaces.Box(-np.inf, np.inf, (n,), np.float32)
         if self.kg is not None:
             spaces["graph"] = self.kg.space
+        self.defer_graph = False
+        """When set, ``step`` leaves the graph update pending and its observation without ``graph``:
+        ``finish_graph_steps`` completes several envs' steps at once."""
+        self._pending_frame: Any = None
         self.observation_space = gym.spaces.Dict(spaces)
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
+        self._pending_frame = None  # a step's graph update left pending is void: the graph is rebuilt
         self._reset_scene(seeded=seed is not None)
         share = self.expert_starts.share
         if share > 0.0 and self.np_random.random() < share and not self._expert_start():
@@ -245,6 +250,8 @@ class ManipulationEnv(gym.Env):
             frame.depth = self.events.observe("depth", frame.depth)
             if reset:
                 self.kg.reset(frame, self.np_random)
+            elif self.defer_graph:
+                self._pending_frame = frame  # ``finish_graph_steps`` updates the graph and adds its entry
             else:
                 self.kg.step(frame)
             obs["rgb"] = np.ascontiguousarray(self.events.observe("rgb", frame.rgb).transpose(2, 0, 1))
@@ -256,9 +263,29 @@ class ManipulationEnv(gym.Env):
         obs["proprio"] = self._proprio()
         obs["goal"] = self._goal_vec.copy()
         obs["task_id"] = self._task_onehot.copy()
-        if self.kg is not None:
+        if self.kg is not None and self._pending_frame is None:
             obs["graph"] = self.kg.observation()
         return obs
+
+    @staticmethod
+    def finish_graph_steps(envs: Sequence[ManipulationEnv], observations: Sequence[dict[str, Any]]) -> None:
+        """The graph updates that ``step`` left pending under ``defer_graph``, for several envs in one call of
+        the extension's ``step_many`` (a vector env's worker batches its envs' graphs so), each observation then
+        given its ``graph`` entry. Envs without a pending update are skipped."""
+        pending = [(env, obs) for env, obs in zip(envs, observations, strict=True) if env._pending_frame is not None]
+        if not pending:
+            return
+        graphs = [env.kg for env, _ in pending]
+        frames = [env._pending_frame for env, _ in pending]
+        step_many = getattr(type(graphs[0]), "step_many", None)
+        if step_many is not None and all(type(g) is type(graphs[0]) for g in graphs):
+            step_many(graphs, frames)
+        else:
+            for graph, frame in zip(graphs, frames, strict=True):
+                graph.step(frame)
+        for env, obs in pending:
+            env._pending_frame = None
+            obs["graph"] = env.kg.observation()
 
     def _info(self, terms: dict[str, float]) -> dict[str, Any]:
         return {

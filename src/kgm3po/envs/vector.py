@@ -3,7 +3,8 @@
 Gymnasium's ``AsyncVectorEnv`` runs one process per env; on a 2-core laptop that means dozens of processes
 contending for two cores and one pipe round trip per env per step. Here each worker owns a contiguous
 slice of envs and steps them back to back, writing observations straight into shared memory; one
-message per worker per step carries the actions in and the rewards / flags / infos out.
+message per worker per step carries the actions in and the rewards / flags / infos out. A worker steps the
+scene graphs of its envs (``camera+kg``) in one batched call after their physics and rendering.
 
 Autoreset is Gymnasium's ``SAME_STEP`` mode: when an episode ends, the returned observation is already
 the first one of the next episode, and ``infos["final_obs"]`` / ``infos["final_info"]`` (masked by
@@ -38,6 +39,8 @@ from gymnasium.vector.utils import (
     write_to_shared_memory,
 )
 
+from kgm3po.envs.manip_env import ManipulationEnv
+
 EnvFn = Callable[[], gym.Env]
 MAX_RESET_RETRIES = 5
 """Failed resets of one env in a row that are retried before the error is re-raised."""
@@ -67,6 +70,12 @@ class _EnvGroup:
     def __init__(self, fns: Sequence[EnvFn], offset: int, space: gym.Space, shm: Any) -> None:
         self.envs = [fn() for fn in fns]
         self.offset, self.space, self.shm = offset, space, shm
+        self.batched = [e for e in self.envs if isinstance(e, ManipulationEnv) and e.kg is not None]
+        """Envs whose graph updates run as one batch per step (``ManipulationEnv.finish_graph_steps``)."""
+        if len(self.batched) != len(self.envs):
+            self.batched = []  # a mixed group (other env types) steps each env on its own
+        for env in self.batched:
+            env.defer_graph = True
 
     def _write(self, i: int, obs: Any) -> None:
         write_to_shared_memory(self.space, self.offset + i, obs, self.shm)
@@ -82,9 +91,14 @@ class _EnvGroup:
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
         n = len(self.envs)
         rew, term, trunc = np.zeros(n), np.zeros(n, bool), np.zeros(n, bool)
-        infos = []
+        stepped = []
         for i, env in enumerate(self.envs):
             obs, rew[i], term[i], trunc[i], info = env.step(actions[i])
+            stepped.append((obs, info))
+        if self.batched:  # every env's graph update at once, before any env resets
+            ManipulationEnv.finish_graph_steps(self.batched, [obs for obs, _ in stepped])
+        infos = []
+        for i, (env, (obs, info)) in enumerate(zip(self.envs, stepped, strict=True)):
             if term[i] or trunc[i]:
                 final_obs, final_info = obs, info
                 obs, info = reset_with_retries(env, None, None, self.offset + i)

@@ -72,10 +72,80 @@ def id_counts(seg: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def _gather_into(
+    seg: np.ndarray,
+    depth: np.ndarray,
+    K: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    want: np.ndarray,
+    thin: np.ndarray,
+    loose: np.ndarray,
+    use_loose: bool,
+    w: int,
+    h: int,
+    rel: float,
+    max_depth: float,
+    voxel: float,
+    slender: int,
+    planar: float,
+    owner: np.ndarray,
+    pts: np.ndarray,
+    keys: np.ndarray,
+    start: int,
+) -> int:
+    """One view's fresh points written from row ``start`` of ``owner`` / ``pts`` / ``keys``, one per (owner,
+    voxel), sorted by owner, then voxel key; returns the row after the last. See ``gather_fresh``."""
+    n = seg.shape[0]
+    near = np.zeros(want.shape[0], np.bool_)
+    if use_loose:
+        count = np.zeros(want.shape[0], np.int64)
+        for i in range(n):
+            s = seg[i] + 1
+            if s > 0 and s < want.shape[0] and loose[s] and _edge_free(depth, i, w, h, rel, max_depth, False, planar):
+                count[s] += 1
+        for s in range(want.shape[0]):
+            near[s] = loose[s] and count[s] < slender
+    fx, fy, cx0, cy0 = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    k = start
+    for i in range(n):
+        s = seg[i] + 1
+        if s <= 0 or s >= want.shape[0] or not want[s]:
+            continue
+        u, v = i % w, i // w
+        if thin[s] and (u % 2 or v % 2):
+            continue
+        if not _edge_free(depth, i, w, h, rel, max_depth, near[s], planar):
+            continue
+        d = depth[i]
+        cx, cy, cz = (u - cx0) / fx * d, (v - cy0) / fy * d, d  # the pixel's unit-depth ray times its depth
+        for a in range(3):
+            pts[k, a] = R[a, 0] * cx + R[a, 1] * cy + R[a, 2] * cz + t[a]
+        key = np.int64(s - 1) << ID_SHIFT
+        for a in range(3):
+            q = np.int64(np.floor(pts[k, a] / voxel)) + OFFSET
+            key |= q << (BITS * (2 - a))
+        keys[k] = key
+        owner[k] = s - 1
+        k += 1
+    order = np.argsort(keys[start:k], kind="mergesort")
+    sel = np.empty(k - start, np.int64)
+    m = 0
+    for j in range(k - start):
+        if j == 0 or keys[start + order[j]] != keys[start + order[j - 1]]:
+            sel[m] = start + order[j]
+            m += 1
+    sel = sel[:m]
+    kept_owner, kept_pts, kept_keys = owner[sel], pts[sel], keys[sel] & ((np.int64(1) << ID_SHIFT) - 1)
+    owner[start : start + m], pts[start : start + m], keys[start : start + m] = kept_owner, kept_pts, kept_keys
+    return start + m
+
+
+@njit(cache=True)
 def gather_fresh(
     seg: np.ndarray,
     depth: np.ndarray,
-    rays: np.ndarray,
+    K: np.ndarray,
     R: np.ndarray,
     t: np.ndarray,
     want: np.ndarray,
@@ -91,55 +161,90 @@ def gather_fresh(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Owner ids, world points and voxel keys, one per (owner, voxel), of the edge-free pixels whose id
     ``want``s them (``want`` / ``thin`` are indexed by id + 1; ``thin`` ids keep only even rows and columns),
-    sorted by owner, then voxel key. ``loose`` ids (indexed like ``want``) with fewer than ``slender`` edge-free
-    pixels in this view also keep their pixels on the near side of a depth edge. ``planar``: see ``_axis_edge``."""
+    sorted by owner, then voxel key; ``K`` the view's intrinsics, ``R`` / ``t`` its world-from-camera pose.
+    ``loose`` ids (indexed like ``want``) with fewer than ``slender`` edge-free pixels in this view also keep
+    their pixels on the near side of a depth edge. ``planar``: see ``_axis_edge``."""
     n = seg.shape[0]
     owner = np.empty(n, np.int64)
     pts = np.empty((n, 3))
     keys = np.empty(n, np.int64)
-    near = np.zeros(want.shape[0], np.bool_)
-    if loose is not None:
-        count = np.zeros(want.shape[0], np.int64)
-        for i in range(n):
-            s = seg[i] + 1
-            if s > 0 and s < want.shape[0] and loose[s] and _edge_free(depth, i, w, h, rel, max_depth, False, planar):
-                count[s] += 1
-        for s in range(want.shape[0]):
-            near[s] = loose[s] and count[s] < slender
-    k = 0
-    for i in range(n):
-        s = seg[i] + 1
-        if s <= 0 or s >= want.shape[0] or not want[s]:
-            continue
-        if thin[s] and ((i % w) % 2 or (i // w) % 2):
-            continue
-        if not _edge_free(depth, i, w, h, rel, max_depth, near[s], planar):
-            continue
-        d = depth[i]
-        cx, cy, cz = rays[i, 0] * d, rays[i, 1] * d, d
-        for a in range(3):
-            pts[k, a] = R[a, 0] * cx + R[a, 1] * cy + R[a, 2] * cz + t[a]
-        key = np.int64(s - 1) << ID_SHIFT
-        for a in range(3):
-            q = np.int64(np.floor(pts[k, a] / voxel)) + OFFSET
-            key |= q << (BITS * (2 - a))
-        keys[k] = key
-        owner[k] = s - 1
-        k += 1
-    order = np.argsort(keys[:k], kind="mergesort")
-    keep = np.empty(k, np.int64)
-    m = 0
-    for j in range(k):
-        if j == 0 or keys[order[j]] != keys[order[j - 1]]:
-            keep[m] = order[j]
-            m += 1
-    sel = keep[:m]
-    return owner[sel], pts[sel], keys[sel] & ((np.int64(1) << ID_SHIFT) - 1)
+    use_loose = loose is not None
+    flags = loose if loose is not None else want
+    m = _gather_into(
+        seg, depth, K, R, t, want, thin, flags, use_loose, w, h, rel, max_depth, voxel, slender, planar,
+        owner, pts, keys, 0,
+    )  # fmt: skip
+    return owner[:m], pts[:m], keys[:m]
 
 
 @njit(cache=True)
-def see_through(
+def gather_fresh_many(
+    seg: np.ndarray,
+    depth: np.ndarray,
+    K: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    want: np.ndarray,
+    thin: np.ndarray,
+    loose: np.ndarray,
+    use_loose: np.ndarray,
+    w: int,
+    h: int,
+    rel: float,
+    max_depth: float,
+    voxel: float,
+    slender: int,
+    planar: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``gather_fresh`` of several views at once (row e of every argument: view e; ``use_loose[e]``: whether
+    ``loose[e]`` applies); returns (view starts (E + 1,), owners, points, keys), view by view."""
+    views, n = seg.shape
+    owner = np.empty(views * n, np.int64)
+    pts = np.empty((views * n, 3))
+    keys = np.empty(views * n, np.int64)
+    starts = np.zeros(views + 1, np.int64)
+    for e in range(views):
+        starts[e + 1] = _gather_into(
+            seg[e], depth[e], K[e], R[e], t[e], want[e], thin[e], loose[e], use_loose[e], w, h, rel, max_depth,
+            voxel, slender, planar, owner, pts, keys, starts[e],
+        )  # fmt: skip
+    m = starts[views]
+    return starts, owner[:m], pts[:m], keys[:m]
+
+
+@njit(cache=True)
+def _behind(
     pts: np.ndarray,
+    j: int,
+    depth: np.ndarray,
+    K: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    w: int,
+    h: int,
+    margin: float,
+    rel: float,
+    max_depth: float,
+) -> bool:
+    """Whether stored point ``j`` projects onto an edge-free pixel whose depth lies clearly behind it."""
+    dx, dy, dz = pts[j, 0] - t[0], pts[j, 1] - t[1], pts[j, 2] - t[2]
+    x = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
+    y = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+    z = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+    if z <= 1e-3:
+        return False
+    u = int(np.rint(K[0, 0] * x / z + K[0, 2]))
+    v = int(np.rint(K[1, 1] * y / z + K[1, 2]))
+    if u < 0 or u >= w or v < 0 or v >= h:
+        return False
+    i = v * w + u
+    return _edge_free(depth, i, w, h, rel, max_depth) and depth[i] > z + margin + 0.02 * z
+
+
+@njit(cache=True)
+def see_through_many(
+    pts: np.ndarray,
+    starts: np.ndarray,
     depth: np.ndarray,
     K: np.ndarray,
     R: np.ndarray,
@@ -150,22 +255,13 @@ def see_through(
     rel: float,
     max_depth: float,
 ) -> np.ndarray:
-    """Stored points that project onto edge-free pixels whose depth lies clearly behind them."""
+    """Stored points that project onto edge-free pixels whose depth lies clearly behind them (free space
+    now), of several views: points ``starts[e]:starts[e + 1]`` against view e (row e of ``depth`` / ``K`` /
+    ``R`` / ``t``)."""
     out = np.zeros(pts.shape[0], np.bool_)
-    for j in range(pts.shape[0]):
-        dx, dy, dz = pts[j, 0] - t[0], pts[j, 1] - t[1], pts[j, 2] - t[2]
-        x = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
-        y = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
-        z = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
-        if z <= 1e-3:
-            continue
-        u = int(np.rint(K[0, 0] * x / z + K[0, 2]))
-        v = int(np.rint(K[1, 1] * y / z + K[1, 2]))
-        if u < 0 or u >= w or v < 0 or v >= h:
-            continue
-        i = v * w + u
-        if _edge_free(depth, i, w, h, rel, max_depth) and depth[i] > z + margin + 0.02 * z:
-            out[j] = True
+    for e in range(starts.shape[0] - 1):
+        for j in range(starts[e], starts[e + 1]):
+            out[j] = _behind(pts, j, depth[e], K[e], R[e], t[e], w, h, margin, rel, max_depth)
     return out
 
 
@@ -189,17 +285,23 @@ def nn_distances(query: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 @njit(cache=True)
-def median_nn_by_owner(
-    fresh: np.ndarray, fresh_owner: np.ndarray, stored: np.ndarray, stored_owner: np.ndarray, owners: np.ndarray
+def median_nn_runs(
+    fresh: np.ndarray,
+    fresh_lo: np.ndarray,
+    fresh_hi: np.ndarray,
+    stored: np.ndarray,
+    stored_lo: np.ndarray,
+    stored_hi: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """For each id in ``owners``: the median distance from its fresh points to its nearest stored point
-    (inf when it has no fresh or stored points), and its fresh-point count."""
-    k = owners.shape[0]
+    """For each owner o: the median distance from its fresh points ``fresh[fresh_lo[o]:fresh_hi[o]]`` to their
+    nearest stored point ``stored[stored_lo[o]:stored_hi[o]]`` (inf when either run is empty), and its
+    fresh-point count; the owners of several envs in one call."""
+    k = fresh_lo.shape[0]
     med = np.full(k, np.inf)
     count = np.zeros(k, np.int64)
     for o in range(k):
-        f = fresh[fresh_owner == owners[o]]
-        s = stored[stored_owner == owners[o]]
+        f = fresh[fresh_lo[o] : fresh_hi[o]]
+        s = stored[stored_lo[o] : stored_hi[o]]
         count[o] = f.shape[0]
         if f.shape[0] and s.shape[0]:
             med[o] = np.median(nn_distances(f, s)[0])

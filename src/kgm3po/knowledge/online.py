@@ -85,20 +85,58 @@ class OnlineGraph:
         self.timing["resets"] += 1
 
     def step(self, wrist: Frame) -> None:
+        self.step_many([self], [wrist])
+
+    @staticmethod
+    def step_many(graphs: list[OnlineGraph], frames: list[Frame]) -> None:
+        """One step of several envs' graphs (a vector env worker's), each from its wrist frame; the same result
+        as stepping each alone. Phase by phase over all graphs: the per-step update (the source's beliefs, new
+        nodes, the end-effector), the refresh of flagged subgraphs, the tensors (noise-free graphs in one
+        block). ``timing`` books each graph an equal share of the batch's time."""
         t0 = time.perf_counter()
-        self.last_frame = wrist
+        refresh = []
+        for kg, wrist in zip(graphs, frames, strict=True):
+            kg.last_frame = wrist
+            kg.graph.step += 1
+            refresh.append(kg.graph.step % kg.cfg.refresh_every == 0)
+            if kg.cfg.updates == "static":  # the reset's graph stays; only the gripper's own node follows the arm
+                kg.graph.nodes[0].box = kg._ee_box()  # type: ignore[union-attr]
+        jobs: list[list[int] | None] = [[] if r else None for r in refresh]  # the new slots of a refreshing graph
+        live = [k for k, kg in enumerate(graphs) if kg.cfg.updates != "static"]
+        sources = [graphs[k].source for k in live]
+        step_many = getattr(type(sources[0]), "step_many", None) if sources else None
+        steps = [graphs[k].graph.step for k in live]
+        if step_many is not None and all(type(src) is type(sources[0]) for src in sources):
+            beliefs = step_many(sources, [frames[k] for k in live], steps, [refresh[k] for k in live])
+        else:
+            beliefs = [src.step(frames[k], st, refresh[k]) for src, k, st in zip(sources, live, steps, strict=True)]
+        for k, found in zip(live, beliefs, strict=True):
+            jobs[k] = graphs[k]._apply(found, refresh[k])
+        t1 = time.perf_counter()
+        for kg, new in zip(graphs, jobs, strict=True):
+            if new is None:
+                continue
+            if kg.cfg.updates == "static":
+                kg._relations(np.array([0]))
+            else:
+                kg._refresh(new)
+        clean = [kg for kg in graphs if kg.noise.clean]
+        if len(clean) > 1:
+            GraphTensors.write_states([kg.tensors for kg in clean], [kg.graph for kg in clean])
+        for kg in graphs:
+            if not kg.noise.clean or len(clean) == 1:
+                kg.tensors.write_state(kg.graph, kg.noise, kg.rng)
+        t2 = time.perf_counter()
+        share = 1.0 / len(graphs)
+        for kg in graphs:
+            kg.timing["update_s"] += (t1 - t0) * share
+            kg.timing["refresh_s"] += (t2 - t1) * share
+            kg.timing["steps"] += 1
+
+    def _apply(self, beliefs: dict[str, Any], refresh: bool) -> list[int] | None:
+        """The source's beliefs into the graph (new nodes, boxes, flags) and the end-effector's box; returns the
+        new slots when the graph refreshes this step (None: it does not)."""
         g = self.graph
-        g.step += 1
-        refresh = g.step % self.cfg.refresh_every == 0
-        if self.cfg.updates == "static":  # the reset's graph stays; only the gripper's own node follows the arm
-            g.nodes[0].box = self._ee_box()  # type: ignore[union-attr]
-            t1 = time.perf_counter()
-            if refresh:
-                self._relations(np.array([0]))
-            self.tensors.write_state(g, self.noise, self.rng)
-            self._time(t0, t1)
-            return
-        beliefs = self.source.step(wrist, g.step, refresh)
         new = [s for s, k in enumerate(self.keys) if g.nodes[s] is None and k in beliefs]
         for slot in new:
             g.nodes[slot] = self._new_node(self.keys[slot], beliefs[self.keys[slot]])
@@ -106,17 +144,7 @@ class OnlineGraph:
         g.nodes[0].box = self._ee_box()  # type: ignore[union-attr]
         if new:
             self._relabel()
-        t1 = time.perf_counter()
-        if refresh or new:
-            self._refresh(new)
-        self.tensors.write_state(g, self.noise, self.rng)
-        self._time(t0, t1)
-
-    def _time(self, t0: float, t1: float) -> None:
-        """Book a step: ``t0`` its start, ``t1`` the end of its per-step update (the rest is refresh)."""
-        self.timing["update_s"] += t1 - t0
-        self.timing["refresh_s"] += time.perf_counter() - t1
-        self.timing["steps"] += 1
+        return new if refresh or new else None
 
     def observation(self) -> dict[str, np.ndarray]:
         return self.tensors.observation(self.graph)

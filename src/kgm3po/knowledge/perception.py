@@ -31,14 +31,12 @@ from kgm3po.knowledge.kernels import (
     BITS,
     OFFSET,
     gather_fresh,
+    gather_fresh_many,
     id_counts,
-    median_nn_by_owner,
+    median_nn_runs,
     nn_distances,
-    see_through,
+    see_through_many,
 )
-
-RAY_CACHE = 16
-"""Intrinsics whose pixel rays ``PointFusion`` keeps (the wrist and four scan cameras need five)."""
 
 
 @dataclass(frozen=True)
@@ -202,35 +200,21 @@ class PointFusion:
         self.cfg = cfg
         self.ignore = ignore
         self.clouds: dict[int, ObjectCloud] = {}
-        self._rays: dict[bytes, np.ndarray] = {}
         self._packed: tuple[tuple, np.ndarray, np.ndarray] | None = None
 
     def clear(self) -> None:
         self.clouds.clear()
         self._packed = None
 
-    def _pixel_rays(self, K: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-        """Unit-depth rays of every pixel, cached for the last ``RAY_CACHE`` intrinsics: the field of view is
-        randomised per episode, so an unbounded cache grew by 98 kB per camera and episode (5 GB per env
-        worker over 400k env steps)."""
-        key = K.tobytes() + bytes(shape)
-        rays = self._rays.get(key)
-        if rays is None:
-            v, u = np.indices(shape)
-            rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(shape)], -1).reshape(-1, 3)
-            if len(self._rays) >= RAY_CACHE:
-                del self._rays[next(iter(self._rays))]  # the oldest entry
-            self._rays[key] = rays
-        return rays
-
-    def _fresh(
+    def _select(
         self, view: View, ids: set[int] | None, large: set[int] | None = None
-    ) -> tuple[dict[int, int], np.ndarray, np.ndarray, np.ndarray]:
-        """Pixel counts of every instance, and the downsampled fresh points (owner ids, points, voxel keys) of
-        ``ids`` (None: every instance but the ignored ones), edge pixels dropped; ``large``: see ``observe``."""
+    ) -> tuple[dict[int, int], np.ndarray | None, np.ndarray, np.ndarray | None]:
+        """Pixel counts of every instance in ``view``, and which ids the point gathering keeps, as flags
+        indexed by id + 1: ``want`` (None: none), ``thin`` (every other row and column), ``loose`` (None: none;
+        pixels on the near side of a depth edge kept, see ``slender_points``). ``ids``: None for every instance
+        but the ignored ones; ``large``: see ``observe``."""
         cfg = self.cfg
-        seg = view.segmentation.ravel()
-        counts = id_counts(seg)
+        counts = id_counts(view.segmentation.ravel())
         pixels = {i - 1: int(c) for i, c in enumerate(counts) if c and i > 0}
         wanted = {i for i, c in pixels.items() if c >= cfg.min_pixels and i not in self.ignore}
         if ids is not None:
@@ -238,7 +222,7 @@ class PointFusion:
         if large is not None:
             wanted = {i for i in wanted if pixels[i] <= cfg.max_pixels or i in large}
         if not wanted:
-            return pixels, np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64)
+            return pixels, None, np.zeros(0, bool), None
         want = np.zeros(len(counts), bool)
         want[[i + 1 for i in wanted]] = True
         thin = np.zeros(len(counts), bool)
@@ -248,13 +232,24 @@ class PointFusion:
         if small:
             loose = np.zeros(len(counts), bool)
             loose[small] = True
+        return pixels, want, thin, loose
+
+    def _fresh(
+        self, view: View, ids: set[int] | None, large: set[int] | None = None
+    ) -> tuple[dict[int, int], np.ndarray, np.ndarray, np.ndarray]:
+        """Pixel counts of every instance, and the downsampled fresh points (owner ids, points, voxel keys) of
+        the ids ``_select`` keeps, edge pixels dropped."""
+        cfg = self.cfg
+        pixels, want, thin, loose = self._select(view, ids, large)
+        if want is None:
+            return pixels, np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64)
         h, w = view.depth.shape
         return (
             pixels,
             *gather_fresh(
-                seg,
+                view.segmentation.ravel(),
                 view.depth.ravel(),
-                self._pixel_rays(view.K, view.depth.shape),
+                view.K,
                 view.pose[:3, :3],
                 view.pose[:3, 3],
                 want,
@@ -294,71 +289,112 @@ class PointFusion:
             cloud.shifted = True
 
     def _pack(self, ids: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        """Points and owner ids of the tracked clouds, cached until one of them changes."""
-        key = tuple((i, self.clouds[i].version) for i in ids if i in self.clouds)
+        """Points of the clouds of ``ids`` end to end and where each starts (``len(ids) + 1`` offsets), cached
+        until one of them changes."""
+        key = tuple((i, self.clouds[i].version) for i in ids)
         if self._packed is None or self._packed[0] != key:
-            pts = [self.clouds[i].points for i, _ in key]
-            own = [np.full(len(p), i, np.int64) for (i, _), p in zip(key, pts, strict=True)]
-            self._packed = (
-                key,
-                np.concatenate(pts) if pts else np.zeros((0, 3)),
-                np.concatenate(own) if own else np.zeros(0, np.int64),
-            )
+            pts = [self.clouds[i].points for i in ids]
+            starts = np.zeros(len(ids) + 1, np.int64)
+            starts[1:] = np.cumsum([len(p) for p in pts])
+            self._packed = (key, np.concatenate(pts) if pts else np.zeros((0, 3)), starts)
         return self._packed[1], self._packed[2]
 
     def track(self, view: View, ids: set[int], carried: frozenset[int] = frozenset()) -> Fused:
         """Moved-object detection for the clouds of ``ids`` against one view (see the module docstring);
         moved clouds are shifted and get the fresh points. ``carried``: objects whose motion this step is known
         from elsewhere (held, ``shift``); a trim never makes them stale. This runs every step."""
-        cfg = self.cfg
-        pixels, owner, fresh, keys = self._fresh(view, ids)
-        out = Fused(pixels)
-        tracked = sorted(i for i in ids if i in self.clouds and len(self.clouds[i]))
-        if not tracked:
-            return out
-        pts, own = self._pack(tracked)
-        gone = self._seen_through(view, tracked, pts, own)
-        d0, n_fresh = median_nn_by_owner(fresh, owner, pts, own, np.array(tracked, np.int64))
-        for j, i in enumerate(tracked):
-            cloud = self.clouds[i]
-            offset = None
-            if n_fresh[j] >= cfg.min_points and d0[j] > cfg.track_gate:  # not lying on the stored cloud: moved?
-                mine = owner == i
-                offset = self._offset(i, fresh[mine], float(d0[j]), gone[i])
-            elif n_fresh[j] >= cfg.min_points:  # seen again where it is stored
-                cloud.stale = False
-            if offset is not None:
-                cloud.translate(offset, cfg.voxel)
-                cloud.add(keys[mine], fresh[mine])
-                cloud.shifted, cloud.stale = True, False
-                out.offsets[i] = offset
-                out.moved.add(i)
-            elif gone[i].sum() >= cfg.min_points:
-                lost = gone[i].sum() >= cfg.stale_share * len(cloud)
-                cloud.keep(~gone[i])
-                cloud.shifted = True
-                cloud.stale = cloud.stale or (lost and i not in carried)
-                out.moved.add(i)
+        return PointFusion.track_many([self], [view], [ids], [carried])[0]
+
+    @staticmethod
+    def track_many(
+        fusions: list[PointFusion], views: list[View], ids: list[set[int]], carried: list[frozenset[int]]
+    ) -> list[Fused]:
+        """``track`` of several envs' fusions, each against its own view (all of one image size): each kernel
+        (point gathering, the see-through test, the nearest-neighbour medians) runs once over all of them."""
+        if len({v.depth.shape for v in views}) != 1:
+            raise ValueError(f"track_many needs views of one size, got {sorted({v.depth.shape for v in views})}")
+        cfg = fusions[0].cfg
+        h, w = views[0].depth.shape
+        chosen = [f._select(v, i) for f, v, i in zip(fusions, views, ids, strict=True)]
+        width = max([len(want) for _, want, _, _ in chosen if want is not None], default=1)
+        flags = np.zeros((3, len(views), width), bool)  # want, thin, loose
+        for e, (_, want, thin, loose) in enumerate(chosen):
+            if want is not None:
+                flags[0, e, : len(want)], flags[1, e, : len(thin)] = want, thin
+            if loose is not None:
+                flags[2, e, : len(loose)] = loose
+        depth = np.stack([v.depth.ravel() for v in views])
+        K = np.stack([v.K for v in views])
+        R = np.stack([v.pose[:3, :3] for v in views])
+        t = np.stack([v.pose[:3, 3] for v in views])
+        fresh_at, owner, fresh, keys = gather_fresh_many(
+            np.stack([v.segmentation.ravel() for v in views]), depth, K, R, t, flags[0], flags[1], flags[2],
+            np.array([c[3] is not None for c in chosen]), w, h, cfg.edge_relative, cfg.max_depth, cfg.voxel,
+            cfg.slender_pixels, cfg.edge_planar,
+        )  # fmt: skip
+        tracked = [sorted(i for i in own if len(f.clouds.get(i, ()))) for f, own in zip(fusions, ids, strict=True)]
+        packs = [f._pack(tr) for f, tr in zip(fusions, tracked, strict=True)]
+        stored = np.concatenate([pts for pts, _ in packs])
+        stored_at = np.zeros(len(packs) + 1, np.int64)  # where each env's stored points start
+        stored_at[1:] = np.cumsum([len(pts) for pts, _ in packs])
+        gone = see_through_many(
+            stored, stored_at, depth, K, R, t, w, h, cfg.see_through_margin, cfg.edge_relative, cfg.max_depth
+        )
+        runs = np.zeros((4, sum(len(tr) for tr in tracked)), np.int64)  # fresh lo / hi, stored lo / hi
+        at = 0
+        for e, (tr, (_, starts)) in enumerate(zip(tracked, packs, strict=True)):
+            ids_e = np.array(tr, np.int64)
+            mine = owner[fresh_at[e] : fresh_at[e + 1]]
+            runs[0, at : at + len(tr)] = fresh_at[e] + np.searchsorted(mine, ids_e, "left")
+            runs[1, at : at + len(tr)] = fresh_at[e] + np.searchsorted(mine, ids_e, "right")
+            runs[2, at : at + len(tr)] = stored_at[e] + starts[:-1]
+            runs[3, at : at + len(tr)] = stored_at[e] + starts[1:]
+            at += len(tr)
+        d0, n_fresh = median_nn_runs(fresh, runs[0], runs[1], stored, runs[2], runs[3])
+        out, at = [], 0
+        for e, (fusion, tr) in enumerate(zip(fusions, tracked, strict=True)):
+            found = Fused(chosen[e][0])
+            for i in tr:
+                lo, hi, slo, shi = runs[:, at]
+                fusion._decide(i, fresh[lo:hi], keys[lo:hi], float(d0[at]), int(n_fresh[at]), gone[slo:shi],
+                               i in carried[e], found)  # fmt: skip
+                at += 1
+            out.append(found)
         return out
 
-    def _seen_through(self, view: View, tracked: list[int], pts: np.ndarray, own: np.ndarray) -> dict[int, np.ndarray]:
-        """Per tracked cloud, the mask of its points (``pts`` / owner ids ``own``, all tracked clouds packed)
-        that project onto pixels whose depth lies clearly behind them (free space now)."""
+    def _decide(
+        self,
+        i: int,
+        fresh: np.ndarray,
+        keys: np.ndarray,
+        d0: float,
+        n_fresh: int,
+        gone: np.ndarray,
+        carried: bool,
+        out: Fused,
+    ) -> None:
+        """The moved test's outcome for tracked cloud ``i`` given its fresh points (and voxel keys), their median
+        distance ``d0`` to the stored cloud and the mask of its stored points seen through: shifted (and
+        added to) by a found offset, or trimmed, or left; ``out`` collects what moved."""
         cfg = self.cfg
-        h, w = view.depth.shape
-        gone = see_through(
-            pts,
-            view.depth.ravel(),
-            view.K,
-            view.pose[:3, :3],
-            view.pose[:3, 3],
-            w,
-            h,
-            cfg.see_through_margin,
-            cfg.edge_relative,
-            cfg.max_depth,
-        )
-        return {i: gone[own == i] for i in tracked}
+        cloud = self.clouds[i]
+        offset = None
+        if n_fresh >= cfg.min_points and d0 > cfg.track_gate:  # not lying on the stored cloud: moved?
+            offset = self._offset(i, fresh, d0, gone)
+        elif n_fresh >= cfg.min_points:  # seen again where it is stored
+            cloud.stale = False
+        if offset is not None:
+            cloud.translate(offset, cfg.voxel)
+            cloud.add(keys, fresh)
+            cloud.shifted, cloud.stale = True, False
+            out.offsets[i] = offset
+            out.moved.add(i)
+        elif gone.sum() >= cfg.min_points:
+            lost = gone.sum() >= cfg.stale_share * len(cloud)
+            cloud.keep(~gone)
+            cloud.shifted = True
+            cloud.stale = cloud.stale or (lost and not carried)
+            out.moved.add(i)
 
     def _offset(self, i: int, fresh: np.ndarray, d0: float, gone: np.ndarray) -> np.ndarray | None:
         """Rigid offset of object ``i`` if the fresh points say it moved, else None.

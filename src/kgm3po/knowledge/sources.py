@@ -21,7 +21,7 @@ import numpy as np
 from kgm3po.envs.extensions import World
 from kgm3po.knowledge.amodal import complete
 from kgm3po.knowledge.boxes import Box, fit_box
-from kgm3po.knowledge.perception import PointFusion, View
+from kgm3po.knowledge.perception import Fused, PointFusion, View
 from kgm3po.settings import unknown
 from kgm3po.sim.rendering import Frame, camera_pose, intrinsics
 from kgm3po.sim.scene import SCAN_CAMERAS, WRIST_CAMERA
@@ -182,12 +182,27 @@ class PerceptionSource(GraphSource):
             self.beliefs[name].box = completed.get(name, box)
 
     def step(self, wrist: Frame, step: int, refresh: bool) -> dict[str, Belief]:
-        view = self.wrist_view(wrist)
+        return PerceptionSource.step_many([self], [wrist], [step], [refresh])[0]
+
+    @staticmethod
+    def step_many(
+        sources: list[PerceptionSource], frames: list[Frame], steps: list[int], refreshes: list[bool]
+    ) -> list[dict[str, Belief]]:
+        """``step`` of several envs' sources; their tracking runs as one ``PointFusion.track_many``."""
+        views = [src.wrist_view(wrist) for src, wrist in zip(sources, frames, strict=True)]
+        known = [src._carry() for src in sources]
+        found = PointFusion.track_many([src.fusion for src in sources], views, [src.movable for src in sources], known)
+        for src, view, fused, step, refresh in zip(sources, views, found, steps, refreshes, strict=True):
+            src._update(view, fused, step, refresh)
+        return [src.beliefs for src in sources]
+
+    def _carry(self) -> frozenset[int]:
+        """Held objects move with the hand (the tracker then refines them); returns the ids so moved."""
         tool = self._tool()
         carried = tool - self.tool
         self.tool = tool
         known: set[int] = set()
-        if np.linalg.norm(carried) > 1e-4:  # held objects move with the hand; the tracker then refines them
+        if np.linalg.norm(carried) > 1e-4:
             held = self.held = self._held(tool - carried)
             if held is not None:
                 moves = [(held, carried)]
@@ -199,12 +214,16 @@ class PerceptionSource(GraphSource):
                     self.fusion.shift(self.ids[name], offset)
                     self._follow(name, offset)
                     self.beliefs[name].moved = True
-        fused = self.fusion.track(view, self.movable, frozenset(known))
-        for i, offset in fused.offsets.items():  # follow moved objects at once; refit at the refresh
+        return frozenset(known)
+
+    def _update(self, view: View, fused: Fused, step: int, refresh: bool) -> None:
+        """The beliefs after tracking: moved objects followed at once (refit at the refresh), and at a refresh
+        static objects fused too; static surfaces filling the view (the table) came from the scans."""
+        for i, offset in fused.offsets.items():
             self._follow(self.instances[i], offset)
         for i in fused.moved:
             self.beliefs[self.instances[i]].moved = True
-        if refresh:  # static objects fused too; static surfaces filling the view (the table) came from the scans
+        if refresh:
             self.fusion.observe(view, large=self.movable)
             for i, cloud in self.fusion.clouds.items():
                 name = self.instances[i]
@@ -215,7 +234,6 @@ class PerceptionSource(GraphSource):
                     self.fitted[name] = cloud.box()
             self._complete()
         self._visibility(fused.pixels, step)
-        return self.beliefs
 
 
 def _shifted(box: Box, offset: np.ndarray) -> Box:

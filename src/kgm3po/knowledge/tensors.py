@@ -86,6 +86,38 @@ class GraphTensors:
         flags = [(node.visible, min(node.steps_since_seen(step) / scale, 1.0), node.moved) for node in nodes]
         self.nodes[rows, self._flags : self._flags + 3] = flags
 
+    @staticmethod
+    def write_states(tensors: list[GraphTensors], graphs: list[SceneGraph]) -> None:
+        """``write_state`` of several clean (noise-free) graphs at once: one block over all their present nodes,
+        the same values as writing each alone."""
+        slots = [g.present() for g in graphs]
+        nodes = [g.nodes[i] for g, present in zip(graphs, slots, strict=True) for i in present]
+        if not nodes:
+            return
+        n = len(nodes)
+        yaw = np.array([node.box.yaw for node in nodes])
+        c, s = np.cos(yaw), np.sin(yaw)
+        block = np.empty((n, GEOMETRY.stop - GEOMETRY.start + 3))
+        block[:, CENTRE] = [node.box.centre for node in nodes]
+        block[:, EXTENT] = [node.box.extent for node in nodes]
+        r = ROTATION.start
+        block[:, r], block[:, r + 1], block[:, r + 2] = c, s, 0.0
+        block[:, r + 3], block[:, r + 4], block[:, r + 5] = -s, c, 0.0
+        flags = ROTATION.stop
+        clocks = [(g.step, t.seen_scale) for t, g, present in zip(tensors, graphs, slots, strict=True) for _ in present]
+        block[:, flags:] = [
+            (node.visible, min(node.steps_since_seen(step) / scale, 1.0), node.moved)
+            for node, (step, scale) in zip(nodes, clocks, strict=True)
+        ]
+        at = 0
+        for t, present in zip(tensors, slots, strict=True):
+            if present:
+                rows = np.array(present)
+                part = block[at : at + len(present)]
+                t.nodes[rows, GEOMETRY] = part[:, GEOMETRY]
+                t.nodes[rows, t._flags : t._flags + 3] = part[:, flags:]
+                at += len(present)
+
     def observation(self, graph: SceneGraph) -> dict[str, np.ndarray]:
         return {
             "nodes": self.nodes.copy(),
