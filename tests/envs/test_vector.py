@@ -74,6 +74,39 @@ def test_batched_graph_steps_match_each_env_stepping_its_own(task, steps):
                 np.testing.assert_array_equal(a[k], b[k])
 
 
+def test_a_batched_step_that_raises_still_updates_the_graphs_of_the_envs_that_stepped():
+    """An env raising mid-batch: the envs before it stepped, and their graphs follow as if each had stepped
+    alone, so stepping on gives the same observations."""
+
+    def fail_once(env):
+        step = env.step
+
+        def failing(action):
+            env.step = step
+            raise RuntimeError("simulated failure")
+
+        env.step = failing
+
+    traces = []
+    for batched in (False, True):
+        venv = make_vector_env("pick-cube", "franka", num_envs=3, num_workers=0, obs_mode="camera+kg")
+        if not batched:
+            for env in venv._local.batched:
+                env.defer_graph = False
+            venv._local.batched = []
+        venv.reset(seed=2)
+        fail_once(venv._local.envs[2])
+        with pytest.raises(RuntimeError, match="simulated failure"):
+            venv.step(np.full((3, 7), 0.3))
+        traces.append([venv.step(np.full((3, 7), -0.2))[0]["graph"] for _ in range(3)])
+        traces[-1].append({"steps": np.array([env.kg.graph.step for env in venv._local.envs])})
+        venv.close()
+    assert traces[0][-1]["steps"].tolist() == [4, 4, 3]  # env 2 never took the failed step
+    for a, b in zip(*traces, strict=True):
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k])
+
+
 def test_autoreset_same_step():
     trace, _rewards, dones, finals = _run(2, steps=30, obs_mode="state")
     assert trace[0]["state"].shape[0] == 4

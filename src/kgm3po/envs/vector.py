@@ -92,11 +92,13 @@ class _EnvGroup:
         n = len(self.envs)
         rew, term, trunc = np.zeros(n), np.zeros(n, bool), np.zeros(n, bool)
         stepped = []
-        for i, env in enumerate(self.envs):
-            obs, rew[i], term[i], trunc[i], info = env.step(actions[i])
-            stepped.append((obs, info))
-        if self.batched:  # every env's graph update at once, before any env resets
-            ManipulationEnv.finish_graph_steps(self.batched, [obs for obs, _ in stepped])
+        try:
+            for i, env in enumerate(self.envs):
+                obs, rew[i], term[i], trunc[i], info = env.step(actions[i])
+                stepped.append((obs, info))
+        finally:  # every env's graph update at once, before any env resets (those that stepped, if one raised)
+            if self.batched:
+                ManipulationEnv.finish_graph_steps(self.batched[: len(stepped)], [obs for obs, _ in stepped])
         infos = []
         for i, (env, (obs, info)) in enumerate(zip(self.envs, stepped, strict=True)):
             if term[i] or trunc[i]:
