@@ -4,6 +4,7 @@ runs are skipped, a killed grid resumes, and the report is rebuilt byte for byte
 from __future__ import annotations
 
 import filecmp
+import json
 import os
 import signal
 import subprocess
@@ -165,6 +166,13 @@ def test_smoke_grid_runs_on_ray_skips_done_runs_resumes_and_reports(tmp_path: Pa
     assert not (compact / "single-task" / partial.name).exists()
     assert (kept / "summary.json").is_file() and not (kept / "checkpoints").exists()
     assert sorted(p.name for p in compact.rglob("*.pt")) == ["policy.pt", "policy.pt"]  # weights only, one per run
+    scalars = json.loads((kept / "scalars.json").read_text())
+    assert any(tag.startswith("eval/pick-cube/stage/") for tag in scalars), sorted(scalars)
+    # --partial also copies a run that has not finished, as far as it got
+    export = ["report", str(out), "--out", str(tmp_path / "r"), "--export", str(tmp_path / "with-partial"), "--partial"]
+    rc = subprocess.run([sys.executable, "-m", "kgm3po.cli.main", *export], capture_output=True, text=True)
+    assert rc.returncode == 0, rc.stderr[-2000:]
+    assert (tmp_path / "with-partial" / "single-task" / partial.name / "metrics.csv").is_file()
     replay = subprocess.run([sys.executable, "-m", "kgm3po.cli.main", "eval", "--run", str(kept), "--episodes", "1",
                              "--json"], capture_output=True, text=True)  # fmt: skip
     assert replay.returncode == 0 and '"success_rate"' in replay.stdout, replay.stderr[-2000:]

@@ -292,9 +292,15 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="the reference's tables and curves from run directories or compact results")
     rep.add_argument("runs", type=Path, nargs="+", help="run directories, or folders holding them")
     rep.add_argument("--out", type=Path, required=True, help="output folder (report.md, .tex, .csv, .png, index.html)")
-    rep.add_argument("--export", type=Path, default=None, help="also copy the runs' compact files (config, settings, "
-                     "metrics, eval, summary) and trained weights (policy.pt) here, keeping their layout under the "
-                     "first RUNS folder")  # fmt: skip
+    rep.add_argument(
+        "--export",
+        type=Path,
+        default=None,
+        help="also copy the runs' compact files (config, settings, metrics, eval, summary), TensorBoard series "
+        "(scalars.json) and trained weights (policy.pt) here, keeping their layout under the first RUNS folder",
+    )
+    rep.add_argument("--partial", action="store_true", help="with --export, also copy runs that have not finished "
+                     "(as far as they got, with their latest checkpoint's weights)")  # fmt: skip
 
     vis = sub.add_parser("visibility", help="how much a PO task hides: success and target-in-view per policy")
     _task_robot(vis, default_task="shell-pick")
@@ -644,8 +650,11 @@ def _cmd_report(args: argparse.Namespace) -> None:
     for path in args.runs:
         if not path.exists():
             raise UsageError(f"{path}: no such run directory or folder")
+    if args.partial and args.export is None:
+        raise UsageError("--partial needs --export DEST (it says which runs --export copies)")
     if args.export is not None:
-        print(f"copied {len(export_compact(args.runs[0], args.export))} runs' compact files to {args.export}")
+        copied = export_compact(args.runs[0], args.export, partial=args.partial)
+        print(f"copied {len(copied)} runs' compact files to {args.export}")
     index = build_report(args.runs, args.out)
     print(f"wrote {args.out}/report.md, report.tex, index.html: {index['runs']} runs, {len(index['plots'])} plots")
 

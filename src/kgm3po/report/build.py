@@ -45,7 +45,8 @@ THRESHOLD = 600.0
 BOOTSTRAP_REPS = 2000
 PAIR = (("m3po", "camera"), ("kg-m3po", "camera+kg"))
 COMPACT_FILES = ("config.json", "settings.json", "metrics.csv", "eval.json", "summary.json", "eval-novel.json")
-"""What a committed result keeps of a run directory (no checkpoints, no TensorBoard)."""
+"""What a committed result keeps of a run directory besides ``scalars.json`` and ``policy.pt`` (no checkpoints, no
+TensorBoard event files)."""
 
 
 @dataclass
@@ -521,25 +522,28 @@ def _html_table(table: Table) -> str:
     return f"<table border=1 cellpadding=3><tr>{head}</tr>{rows}</table>"
 
 
-def export_compact(runs_root: Path, dest: Path, policies: bool = True) -> list[Path]:
-    """Copy the compact files of every finished run under ``runs_root`` to ``dest`` (same relative layout)
-    and, with ``policies``, each run's trained weights (``policy.pt``, no optimiser: 2-3 MB for M3PO and
-    KG-M3PO), so that every committed cell replays. A run still in progress is left out: its cell stays
-    ``not run`` until it finishes."""
+def export_compact(runs_root: Path, dest: Path, policies: bool = True, partial: bool = False) -> list[Path]:
+    """Copy the compact files of every finished run under ``runs_root`` to ``dest`` (same relative layout),
+    its TensorBoard series as ``scalars.json`` (``report.scalars``) and, with ``policies``, its trained weights
+    (``policy.pt``, no optimiser: 2-3 MB for M3PO and KG-M3PO), so that every committed cell replays. A run
+    still in progress is left out (its cell stays ``not run`` until it finishes) unless ``partial``: then it
+    is copied as far as it got, with its latest checkpoint's weights (a lever stopped early)."""
+    from kgm3po.report.scalars import SCALARS_NAME, write_scalars
     from kgm3po.train.trainer import POLICY_NAME, export_policy
 
     written = []
     for cfg in sorted(Path(runs_root).rglob("config.json")):
         run = cfg.parent
-        if not finished(run):
+        if not (finished(run) or partial):
             continue
         target = Path(dest) / run.relative_to(runs_root)
         target.mkdir(parents=True, exist_ok=True)
         for name in COMPACT_FILES:
             if (run / name).is_file():
                 (target / name).write_bytes((run / name).read_bytes())
+        write_scalars(run, target / SCALARS_NAME)
         if policies:
-            if (run / "checkpoints").is_dir():
+            if (run / "checkpoints").is_dir() and any((run / "checkpoints").iterdir()):
                 export_policy(run, target / POLICY_NAME)
             elif (run / POLICY_NAME).is_file():
                 (target / POLICY_NAME).write_bytes((run / POLICY_NAME).read_bytes())

@@ -1,0 +1,50 @@
+"""A run's TensorBoard scalars as one small JSON file (``scalars.json``) that a committed result keeps.
+
+The compact files hold the final evaluation and the training metrics; the share of episodes that reached each
+stage at every evaluation and the training reward's terms live only in TensorBoard, which a committed result
+leaves out (its event files are large and binary). ``scalars.json`` keeps those series as
+``{tag: {env_step: value}}``, read with TensorBoard's own event reader.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from kgm3po.train.run_log import TENSORBOARD_DIR
+
+SCALARS_NAME = "scalars.json"
+SCALAR_PREFIXES = ("eval/", "train/reward/")
+"""Which TensorBoard tags ``scalars.json`` keeps: every evaluation series (scores, success, stage shares) and
+the training reward's per-term episode sums."""
+DIGITS = 4
+
+
+def read_scalars(run: Path, prefixes: tuple[str, ...] = SCALAR_PREFIXES) -> dict[str, dict[str, float]]:
+    """The scalars of ``run``'s TensorBoard logs whose tags start with one of ``prefixes``, by tag and step
+    (every event file of the run, so a resumed run's segments are all there; a step logged twice keeps its
+    last value). Empty when the run has no TensorBoard folder."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    folder = Path(run) / TENSORBOARD_DIR
+    if not folder.is_dir():
+        return {}
+    out: dict[str, dict[str, float]] = {}
+    for logdir in sorted({p.parent for p in folder.rglob("events.out.tfevents.*")}):
+        acc = EventAccumulator(str(logdir), size_guidance={"scalars": 0})
+        acc.Reload()
+        for tag in acc.Tags()["scalars"]:
+            if tag.startswith(prefixes):
+                series = out.setdefault(tag, {})
+                for event in acc.Scalars(tag):
+                    series[str(event.step)] = round(float(event.value), DIGITS)
+    return {tag: dict(sorted(s.items(), key=lambda kv: int(kv[0]))) for tag, s in sorted(out.items())}
+
+
+def write_scalars(run: Path, dest: Path) -> bool:
+    """Write ``run``'s scalars to ``dest`` (``scalars.json``); False, and nothing written, when it has none."""
+    scalars = read_scalars(run)
+    if not scalars:
+        return False
+    Path(dest).write_text(json.dumps(scalars, indent=1) + "\n")
+    return True
