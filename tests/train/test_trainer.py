@@ -264,3 +264,23 @@ def test_settings_record_the_frozen_defaults_and_what_a_run_departs_from():
     assert TrainConfig(agent="m3po", agent_config={"memory": "gru"}).settings_tree()["frozen"]["differs"] == [
         "agent_config"
     ]
+
+
+def test_a_task_s_frozen_agent_settings_reach_the_grid_the_report_and_the_departures(monkeypatch):
+    """A setting frozen for one task (``FROZEN_BY_TASK``) is passed by the grid's runs of that task, counts as
+    that cell's main variant in the report, and a run of the task without it departs from the frozen defaults;
+    other tasks and the baselines are untouched."""
+    from kgm3po.report.build import frozen_variant
+    from kgm3po.reproduce.plans import grid
+    from kgm3po.train import frozen
+    from kgm3po.train.trainer import TrainConfig
+
+    monkeypatch.setitem(frozen.FROZEN_BY_TASK, "shell-pick", {"gamma": 0.95})
+    runs = {(r.agent, r.task): r.train_args(Path("x")) for r in grid("single-task", "cpu", seeds=1)}
+    assert "gamma=0.95" in runs[("kg-m3po", "shell-pick")] and "gamma=0.95" in runs[("m3po", "shell-pick")]
+    assert "gamma=0.95" not in runs[("kg-m3po", "pick-cube")] and "gamma=0.95" not in runs[("ppo", "shell-pick")]
+    assert frozen_variant("kg-m3po", "shell-pick") == "gamma=0.95" and frozen_variant("kg-m3po", "pick-cube") == ""
+    at_frozen = TrainConfig(task="shell-pick", agent_config={"gamma": 0.95}).settings_tree()
+    assert at_frozen["frozen"]["differs"] == [] and at_frozen["env"]["reward_weights"]["holding"] == 0.125
+    assert TrainConfig(task="shell-pick").settings_tree()["frozen"]["differs"] == ["agent_config"]
+    assert TrainConfig(task="pick-cube").settings_tree()["frozen"]["differs"] == []

@@ -3,7 +3,7 @@
 A run is any directory holding ``config.json``, ``metrics.csv`` and its final evaluation (``eval.json`` or
 ``summary.json``; ``eval-novel.json`` where present); a run still in progress is left out. Runs are grouped
 by (agent, obs, task, robot, graph noise) and pool only like with like: a run whose training settings differ
-from the grid's frozen ones (``train.frozen.FROZEN``: curriculum, reward-weight, agent or graph overrides) is shown
+from the grid's frozen ones (``train.frozen.frozen_for``: curriculum, reward-weight, agent or graph overrides) is shown
 apart, its agent labelled with the settings that differ (``run_variant``). A cell's figure is the mean over
 its seeds with a 95 % bootstrap interval, and aggregates over tasks are rliable's IQM, mean and optimality
 gap with stratified-bootstrap intervals, plus the probability that camera+kg improves on camera. Every cell
@@ -35,7 +35,7 @@ from kgm3po.agents import agent_config
 from kgm3po.knowledge.config import kg_config
 from kgm3po.reproduce.plans import BASELINES, CONTROL_TASKS, CONTROLS
 from kgm3po.tasks import TASK_ORDER, task_class
-from kgm3po.train.frozen import FROZEN
+from kgm3po.train.frozen import frozen_for
 from kgm3po.train.run_dir import load_config, read_json
 from kgm3po.train.run_log import read_metrics
 from kgm3po.train.summary import run_summary
@@ -120,8 +120,8 @@ def _flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def frozen_variant(agent: str, task: str) -> str:
-    """``run_variant`` of a run at the grid's frozen settings (``train.frozen.FROZEN``)."""
-    return run_variant({"agent": agent, "task": task, **FROZEN})
+    """``run_variant`` of a run at the grid's frozen settings of its cell (``train.frozen.frozen_for``)."""
+    return run_variant({"agent": agent, "task": task, **frozen_for(agent, task)})
 
 
 def finished(run: Path) -> bool:

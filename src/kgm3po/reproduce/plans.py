@@ -13,6 +13,7 @@ from pathlib import Path
 
 from kgm3po.settings import unknown
 from kgm3po.tasks import TASK_ORDER, task_class
+from kgm3po.train.frozen import frozen_for
 
 PO_TASKS = tuple(t for t in TASK_ORDER if task_class(t).partially_observable)
 BASELINES = ("ppo", "sac", "impala", "tdmpc2", "dreamerv3")
@@ -196,6 +197,8 @@ class RunSpec:
         if b.tiny:
             for value in TINY_AGENT_SETTINGS.get(self.agent, ()):
                 args += ["--set", value]
+        for key, value in sorted(frozen_for(self.agent, self.task)["agent_config"].items()):
+            args += ["--set", f"{key}={value}"]  # the cell's frozen settings (``train.frozen``)
         if self.noise:
             args += ["--set", f"kg.noise={self.noise}"]
         if self.switch:

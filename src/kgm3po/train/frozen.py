@@ -8,6 +8,9 @@ from __future__ import annotations
 
 from typing import Any
 
+FROZEN_AGENTS = ("m3po", "kg-m3po")
+"""The agents the frozen settings were measured for (the baselines keep their own defaults)."""
+
 FROZEN_ON = "2026-12-20"
 """When ``FROZEN`` was frozen (every run's ``settings.json`` records it, and the settings the run departs from)."""
 FROZEN: dict[str, Any] = {
@@ -21,3 +24,13 @@ FROZEN: dict[str, Any] = {
 runs at them): runs made with others are reported apart (``report.build.run_variant``). The two levers measured
 against them on pick-place, seed 0 (expert-start resets, staged shaping) did worse, so the trainer's defaults
 are the best found (BENCHMARKS.md, "Where runs get stuck")."""
+FROZEN_BY_TASK: dict[str, dict[str, Any]] = {}
+"""Agent settings frozen for one task beyond ``FROZEN`` (M3PO and KG-M3PO; the grid passes them as ``--set``):
+task -> ``agent_config`` overrides. Empty: every task trains at ``FROZEN``."""
+
+
+def frozen_for(agent: str, task: str) -> dict[str, Any]:
+    """The frozen settings of one (agent, task) cell: ``FROZEN`` with that task's ``FROZEN_BY_TASK`` agent
+    settings for the M3PO agents (``task="all"``, a multi-task run: ``FROZEN``)."""
+    extra = FROZEN_BY_TASK.get(task, {}) if agent in FROZEN_AGENTS else {}
+    return {**FROZEN, "agent_config": {**FROZEN["agent_config"], **extra}}

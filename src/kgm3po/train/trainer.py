@@ -40,7 +40,7 @@ from kgm3po.tasks.curriculum import describe, preset_terms, without_pinned
 from kgm3po.train.checkpoint import CheckpointManager, capture_rng, load_checkpoint, restore_rng, save_checkpoint
 from kgm3po.train.collect import VectorCollector
 from kgm3po.train.cost import RunCost
-from kgm3po.train.frozen import FROZEN, FROZEN_ON
+from kgm3po.train.frozen import FROZEN_ON, frozen_for
 from kgm3po.train.run_dir import check_resume, load_config, make_run_dir, save_config, write_json
 from kgm3po.train.run_log import RunLogger
 from kgm3po.train.summary import run_record
@@ -241,16 +241,17 @@ class TrainConfig:
         }
 
     def frozen_departures(self) -> dict[str, Any]:
-        """The date the grid's settings were frozen (``frozen.FROZEN_ON``) and which of them (``frozen.FROZEN``)
-        this run departs from (empty: a run at the frozen defaults)."""
-        differs = [k for k in ("curriculum", "shaping") if getattr(self, k) != FROZEN[k]]
+        """The date the grid's settings were frozen (``frozen.FROZEN_ON``) and which of this run's (agent, task)
+        frozen settings (``frozen.frozen_for``) it departs from (empty: a run at the frozen defaults)."""
+        frozen = frozen_for(self.agent, self.task)
+        differs = [k for k in ("curriculum", "shaping") if getattr(self, k) != frozen[k]]
         gamma = self.agent_settings.gamma
         if (
             self.reward_weights
-            != training_reward_weights(gamma, self.tasks, FROZEN["shaping"]) | FROZEN["reward_weights"]
+            != training_reward_weights(gamma, self.tasks, frozen["shaping"]) | frozen["reward_weights"]
         ):
             differs.append("reward_weights")
-        differs += [k for k in ("agent_config", "kg") if (getattr(self, k) or {}) != FROZEN[k]]
+        differs += [k for k in ("agent_config", "kg") if (getattr(self, k) or {}) != frozen[k]]
         return {"on": FROZEN_ON, "differs": differs}
 
     @property
