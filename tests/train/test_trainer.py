@@ -276,7 +276,10 @@ def test_a_task_s_frozen_agent_settings_reach_the_grid_the_report_and_the_depart
     from kgm3po.train.trainer import TrainConfig
 
     monkeypatch.setitem(frozen.FROZEN_BY_TASK, "shell-pick", {"gamma": 0.95})
-    runs = {(r.agent, r.task): r.train_args(Path("x")) for r in grid("single-task", "cpu", seeds=1)}
+    specs = {(r.agent, r.task): r for r in grid("single-task", "cpu", seeds=1)}
+    runs = {cell: r.train_args(Path("x")) for cell, r in specs.items()}
+    assert specs[("kg-m3po", "shell-pick")].name == "kg-m3po-camera-kg-shell-pick-franka-gamma0.95-s0"
+    assert specs[("kg-m3po", "pick-cube")].name == "kg-m3po-camera-kg-pick-cube-franka-s0"
     assert "gamma=0.95" in runs[("kg-m3po", "shell-pick")] and "gamma=0.95" in runs[("m3po", "shell-pick")]
     assert "gamma=0.95" not in runs[("kg-m3po", "pick-cube")] and "gamma=0.95" not in runs[("ppo", "shell-pick")]
     assert frozen_variant("kg-m3po", "shell-pick") == "gamma=0.95" and frozen_variant("kg-m3po", "pick-cube") == ""

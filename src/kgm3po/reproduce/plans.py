@@ -177,10 +177,18 @@ class RunSpec:
     extra: tuple[str, ...] = field(default=(), compare=False)
 
     @property
+    def frozen(self) -> dict[str, object]:
+        """The agent settings frozen for this run's task (``train.frozen.FROZEN_BY_TASK``; mostly none)."""
+        return frozen_for(self.agent, self.task)["agent_config"]
+
+    @property
     def name(self) -> str:
+        """What the run is; a task's frozen settings are part of it, so that a run made before they were frozen
+        never stands for the cell (``kg-m3po-camera-kg-shell-pick-franka-gamma0.95-s0``)."""
         noise = f"-noise-{self.noise}" if self.noise else ""
+        frozen = "".join(f"-{k}{v}" for k, v in sorted(self.frozen.items()))
         tag = f"-{self.tag}" if self.tag else ""
-        return f"{self.agent}-{self.obs.replace('+', '-')}-{self.task}-{self.robot}{noise}{tag}-s{self.seed}"
+        return f"{self.agent}-{self.obs.replace('+', '-')}-{self.task}-{self.robot}{noise}{frozen}{tag}-s{self.seed}"
 
     def directory(self, out: Path) -> Path:
         return Path(out) / self.plan / self.name
@@ -197,7 +205,7 @@ class RunSpec:
         if b.tiny:
             for value in TINY_AGENT_SETTINGS.get(self.agent, ()):
                 args += ["--set", value]
-        for key, value in sorted(frozen_for(self.agent, self.task)["agent_config"].items()):
+        for key, value in sorted(self.frozen.items()):
             args += ["--set", f"{key}={value}"]  # the cell's frozen settings (``train.frozen``)
         if self.noise:
             args += ["--set", f"kg.noise={self.noise}"]
