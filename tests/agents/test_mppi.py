@@ -1,6 +1,8 @@
 """The one MPPI (``agents/planner.py``) that M3PO and TD-MPC2 share: for fixed seeds both agents' plans equal
 the outputs recorded in ``tests/data/mppi-golden.pt`` (made by the two planners the agents had before they
-shared one), warm-started, deterministic and drawn."""
+shared one), warm-started, deterministic and drawn. Equal bit for bit on the CPU that recorded them; another
+CPU's float rounding (e.g. AVX2 against AVX-512 kernels) moves them by a few 1e-6, which the tolerance absorbs
+and a change of the planner's logic does not pass."""
 
 from __future__ import annotations
 
@@ -55,4 +57,4 @@ def test_both_agents_plan_as_before():
     )
     assert set(now) == set(golden)
     for key, value in golden.items():
-        assert torch.equal(now[key], value), key
+        torch.testing.assert_close(now[key], value, rtol=1e-5, atol=1e-5, msg=lambda m, k=key: f"{k}: {m}")
