@@ -1,8 +1,8 @@
 """The one MPPI (``agents/planner.py``) that M3PO and TD-MPC2 share: for fixed seeds both agents' plans equal
 the outputs recorded in ``tests/data/mppi-golden.pt`` (made by the two planners the agents had before they
 shared one), warm-started, deterministic and drawn. Equal bit for bit on the CPU that recorded them; another
-CPU's float rounding (e.g. AVX2 against AVX-512 kernels) moves them by a few 1e-6, which the tolerance absorbs
-and a change of the planner's logic does not pass."""
+CPU's float rounding moves them by a few 1e-6 (4e-6 at most on an AVX2-only AMD EPYC), which the tolerance
+absorbs; scaling the discount by 0.999 moves them by 2e-5 to 2e-3, which it does not."""
 
 from __future__ import annotations
 
