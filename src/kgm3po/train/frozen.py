@@ -22,9 +22,9 @@ FROZEN: dict[str, Any] = {
 }
 """The grid's training settings beyond each agent's own defaults (``kgm3po train`` options; the ``cpu`` budget
 runs at them): runs made with others are reported apart (``report.build.run_variant``). The levers measured
-against them on seed 0 (expert-start resets and staged shaping on pick-place, milestones shaping and γ 0.95 on
-the two cover tasks) did no better, so the trainer's defaults are the best found (BENCHMARKS.md, "Where runs
-get stuck")."""
+against them on seed 0 (expert-start resets and staged shaping on pick-place, milestones shaping, γ 0.95 and
+expert-start resets on the two cover tasks) did no better, so the trainer's defaults are the best found
+(BENCHMARKS.md, "Where runs get stuck")."""
 FROZEN_BY_TASK: dict[str, dict[str, Any]] = {}
 """Agent settings frozen for one task beyond ``FROZEN`` (M3PO and KG-M3PO; the grid passes them as ``--set``):
 task -> ``agent_config`` overrides. Empty: every task trains at ``FROZEN``."""
