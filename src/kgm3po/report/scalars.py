@@ -21,24 +21,20 @@ DIGITS = 4
 
 
 def read_scalars(run: Path, prefixes: tuple[str, ...] = SCALAR_PREFIXES) -> dict[str, dict[str, float]]:
-    """The scalars of ``run``'s TensorBoard logs whose tags start with one of ``prefixes``, by tag and step
-    (every event file of the run, so a resumed run's segments are all there; a step logged twice keeps its
-    last value). Empty when the run has no TensorBoard folder."""
+    """The scalars of ``run``'s TensorBoard folder (``RunLogger`` writes one, a resume purging what it
+    replays) whose tags start with one of ``prefixes``, by tag and step. Empty when the run has none."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     folder = Path(run) / TENSORBOARD_DIR
     if not folder.is_dir():
         return {}
-    out: dict[str, dict[str, float]] = {}
-    for logdir in sorted({p.parent for p in folder.rglob("events.out.tfevents.*")}):
-        acc = EventAccumulator(str(logdir), size_guidance={"scalars": 0})
-        acc.Reload()
-        for tag in acc.Tags()["scalars"]:
-            if tag.startswith(prefixes):
-                series = out.setdefault(tag, {})
-                for event in acc.Scalars(tag):
-                    series[str(event.step)] = round(float(event.value), DIGITS)
-    return {tag: dict(sorted(s.items(), key=lambda kv: int(kv[0]))) for tag, s in sorted(out.items())}
+    acc = EventAccumulator(str(folder), size_guidance={"scalars": 0})
+    acc.Reload()
+    return {
+        tag: {str(e.step): round(float(e.value), DIGITS) for e in sorted(acc.Scalars(tag), key=lambda e: e.step)}
+        for tag in sorted(acc.Tags()["scalars"])
+        if tag.startswith(prefixes)
+    }
 
 
 def write_scalars(run: Path, dest: Path) -> bool:
