@@ -53,6 +53,19 @@ def test_expert_starts_hand_over_before_the_last_stage(task: str):
     assert len(set(start)) >= 2  # the stage is drawn
 
 
+def test_cleared_starts_hand_over_past_the_cover_and_refuse_a_task_without_one():
+    env = make_env("shell-pick", "franka", obs_mode="state", curriculum="cleared-starts")
+    env.set_progress(400_000)  # kept all run long
+    assert env.expert_starts.share == pytest.approx(0.2) and env.expert_starts.first_stage == "cleared"
+    env.expert_starts.share = 1.0
+    cleared = 1 + [s.name for s in env.task.stages].index("cleared")
+    start = [int(env.reset(seed=s)[1]["privileged"]["stage"]) for s in range(6)]
+    handed = [s for s in start if s >= cleared]
+    assert len(handed) >= 4 and all(s < len(env.task.stages) for s in start), start
+    with pytest.raises(ValueError, match="pick-cube has stages reach, grasp, lift"):
+        make_env("pick-cube", "franka", obs_mode="state", curriculum="cleared-starts").set_progress(0)
+
+
 def test_without_expert_starts_resets_are_unchanged():
     plain, curriculum = (
         make_env("pick-place", "franka", obs_mode="state", curriculum=c) for c in ("none", "expert-starts")

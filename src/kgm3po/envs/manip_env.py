@@ -171,10 +171,13 @@ class ManipulationEnv(gym.Env):
 
     def _expert_start(self) -> bool:
         """Play the scripted expert from the reset until it first reaches a stage drawn uniformly among all but
-        the last (physics only: no rendering, no randomisation events); False if it failed, succeeded or ran
-        out of steps first. The episode then starts there with its full horizon."""
+        the last, from ``expert_starts.first_stage`` on where set (physics only: no rendering, no randomisation
+        events); False if it failed, succeeded or ran out of steps first. The episode then starts there with its
+        full horizon."""
         stages = self.task.stages
-        goal = int(self.np_random.integers(1, len(stages)))
+        first = self.expert_starts.first_stage
+        low = 1 if first is None else 1 + [s.name for s in stages].index(first)
+        goal = int(self.np_random.integers(low, len(stages)))
         expert = self.task.expert()
         for _ in range(self.expert_starts.max_steps_factor * self.horizon):
             q = self.task.evaluate(self.sim)

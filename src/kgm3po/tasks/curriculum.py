@@ -15,7 +15,7 @@ import numpy as np
 
 from kgm3po.settings import unknown
 
-PRESETS = ("none", "default", "expert-starts")
+PRESETS = ("none", "default", "expert-starts", "cleared-starts")
 
 
 def linear(step: int, start: float, end: float, steps: int, begin: int = 0) -> float:
@@ -30,6 +30,8 @@ class ExpertStarts:
     reached a drawn stage (``ManipulationEnv._expert_start``)."""
 
     share: float = 0.0
+    first_stage: str | None = None
+    """The drawn stage is uniform from this one (by name) to all but the last; ``None``: from the first."""
     max_steps_factor: int = 2
     """The expert gets at most this many horizons to reach the drawn stage."""
 
@@ -68,6 +70,14 @@ def reward_weight(t: CurriculumTargets, step: int, p: Mapping[str, Any]) -> floa
 def expert_start_share(t: CurriculumTargets, step: int, p: Mapping[str, Any]) -> float:
     """Move the share of resets that start from an expert's state along a linear schedule (to 0, so the
     end of training and every evaluation start from the task's own resets)."""
+    first = p.get("first_stage")
+    names = [s.name for s in t.task.stages]
+    if first is not None and first not in names[:-1]:
+        raise ValueError(
+            f"expert starts from stage {first!r}: {t.task.task_id} has stages {', '.join(names)} "
+            f"(allowed: any but the last, {names[-1]!r})"
+        )
+    t.resets.first_stage = first
     t.resets.share = linear(step, p["start"], p["end"], p["steps"], p.get("begin", 0))
     return t.resets.share
 
@@ -116,12 +126,21 @@ EXPERT_STARTS = CurriculumTerm("expert_starts", expert_start_share, {"start": 0.
 on (the ``expert-starts`` preset: ``default`` plus this term)."""
 
 
+CLEARED_STARTS = CurriculumTerm(
+    "expert_starts", expert_start_share, {"start": 0.2, "end": 0.2, "steps": 1, "first_stage": "cleared"}
+)
+"""A fifth of the training resets, all run long, start where the expert has cleared the target's cover or
+later (the ``cleared-starts`` preset, for the cover tasks: ``default`` plus this term). The other four fifths
+keep practising the uncovering from the task's own resets, which a half share early on crowded out."""
+
+
 def preset_terms(preset: str) -> list[CurriculumTerm]:
     if preset not in PRESETS:
         raise unknown("curriculum preset", preset, PRESETS, "presets")
     if preset == "none":
         return []
-    return default_terms() + ([EXPERT_STARTS] if preset == "expert-starts" else [])
+    extra = {"expert-starts": [EXPERT_STARTS], "cleared-starts": [CLEARED_STARTS]}.get(preset, [])
+    return default_terms() + extra
 
 
 def without_pinned(terms: list[CurriculumTerm], pinned: Collection[str]) -> list[CurriculumTerm]:
