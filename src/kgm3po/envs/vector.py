@@ -64,6 +64,26 @@ def reset_with_retries(env: gym.Env, seed: int | None, options: dict | None, ind
         return obs, (dict(info, reset_failures=failures) if failures else info)
 
 
+def _shared_views(space: gym.Space, shm: Any) -> Any:
+    """NumPy arrays (envs first) over the shared memory of a Dict / Box space, nested as the space; None for
+    any other space. Writing through them skips Gymnasium's per-write buffer lookup, which for the graph's
+    several arrays cost more than the copies."""
+    if isinstance(space, gym.spaces.Dict):
+        views = {k: _shared_views(sub, shm[k]) for k, sub in space.spaces.items()}
+        return None if any(v is None for v in views.values()) else views
+    if isinstance(space, gym.spaces.Box):
+        return np.frombuffer(shm.get_obj(), dtype=space.dtype).reshape((-1, *space.shape))
+    return None
+
+
+def _write_views(views: Any, index: int, value: Any) -> None:
+    if isinstance(views, dict):
+        for key, sub in views.items():
+            _write_views(sub, index, value[key])
+    else:
+        views[index] = value
+
+
 class _EnvGroup:
     """The envs of one worker; shared by the in-process and the multi-process paths."""
 
@@ -76,9 +96,14 @@ class _EnvGroup:
             self.batched = []  # a mixed group (other env types) steps each env on its own
         for env in self.batched:
             env.defer_graph = True
+        self._views = _shared_views(space, shm)
+        """Arrays over the shared memory, one per leaf space, made once (None: a space other than Dict / Box)."""
 
     def _write(self, i: int, obs: Any) -> None:
-        write_to_shared_memory(self.space, self.offset + i, obs, self.shm)
+        if self._views is None:
+            write_to_shared_memory(self.space, self.offset + i, obs, self.shm)
+        else:
+            _write_views(self._views, self.offset + i, obs)
 
     def reset(self, seeds: list[int | None], options: dict | None) -> list[dict]:
         infos = []
