@@ -275,7 +275,7 @@ def test_a_task_s_frozen_agent_settings_reach_the_grid_the_report_and_the_depart
     from kgm3po.train import frozen
     from kgm3po.train.trainer import TrainConfig
 
-    monkeypatch.setitem(frozen.FROZEN_BY_TASK, "shell-pick", {"gamma": 0.95})
+    monkeypatch.setitem(frozen.FROZEN_BY_TASK, "shell-pick", {"agent_config": {"gamma": 0.95}})
     specs = {(r.agent, r.task): r for r in grid("single-task", "cpu", seeds=1)}
     runs = {cell: r.train_args(Path("x")) for cell, r in specs.items()}
     assert specs[("kg-m3po", "shell-pick")].name == "kg-m3po-camera-kg-shell-pick-franka-gamma0.95-s0"
@@ -287,3 +287,30 @@ def test_a_task_s_frozen_agent_settings_reach_the_grid_the_report_and_the_depart
     assert at_frozen["frozen"]["differs"] == [] and at_frozen["env"]["reward_weights"]["holding"] == 0.125
     assert TrainConfig(task="shell-pick").settings_tree()["frozen"]["differs"] == ["agent_config"]
     assert TrainConfig(task="pick-cube").settings_tree()["frozen"]["differs"] == []
+
+
+def test_a_task_s_frozen_curriculum_reaches_the_grid_the_report_and_the_departures(monkeypatch):
+    """A curriculum frozen for one task beside agent settings: the grid's runs of that task pass both and are
+    named by both, the report counts that variant as the cell's, and a run without the curriculum departs."""
+    from kgm3po.report.build import frozen_variant
+    from kgm3po.reproduce.plans import grid
+    from kgm3po.train import frozen
+    from kgm3po.train.trainer import TrainConfig
+
+    cell = {"curriculum": "cleared-starts", "agent_config": {"gamma": 0.95}}
+    monkeypatch.setitem(frozen.FROZEN_BY_TASK, "shell-pick", cell)
+    specs = {(r.agent, r.task): r for r in grid("single-task", "cpu", seeds=1)}
+    spec = specs[("kg-m3po", "shell-pick")]
+    assert spec.name == "kg-m3po-camera-kg-shell-pick-franka-cleared-starts-gamma0.95-s0"
+    args = spec.train_args(Path("x"))
+    assert args[args.index("--curriculum") + 1] == "cleared-starts" and "gamma=0.95" in args
+    assert "--curriculum" not in specs[("kg-m3po", "pick-cube")].train_args(Path("x"))
+    assert frozen_variant("kg-m3po", "shell-pick") == "curriculum=cleared-starts, gamma=0.95"
+    kept = TrainConfig(task="shell-pick", curriculum="cleared-starts", agent_config={"gamma": 0.95})
+    assert kept.settings_tree()["frozen"]["differs"] == []
+    assert TrainConfig(task="shell-pick", agent_config={"gamma": 0.95}).settings_tree()["frozen"]["differs"] == [
+        "curriculum"
+    ]
+    monkeypatch.setitem(frozen.FROZEN_BY_TASK, "shell-pick", {"shaping": "staged"})
+    with pytest.raises(ValueError, match="sets shaping; allowed: curriculum, agent_config"):
+        frozen.frozen_for("kg-m3po", "shell-pick")

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from kgm3po.settings import unknown
 from kgm3po.tasks import TASK_ORDER, task_class
-from kgm3po.train.frozen import frozen_for
+from kgm3po.train.frozen import frozen_by_task
 
 PO_TASKS = tuple(t for t in TASK_ORDER if task_class(t).partially_observable)
 BASELINES = ("ppo", "sac", "impala", "tdmpc2", "dreamerv3")
@@ -179,14 +179,20 @@ class RunSpec:
     @property
     def frozen(self) -> dict[str, object]:
         """The agent settings frozen for this run's task (``train.frozen.FROZEN_BY_TASK``; mostly none)."""
-        return frozen_for(self.agent, self.task)["agent_config"]
+        return dict(frozen_by_task(self.agent, self.task).get("agent_config", {}))
+
+    @property
+    def frozen_curriculum(self) -> str | None:
+        """The curriculum preset frozen for this run's task (None: the trainer's default)."""
+        return frozen_by_task(self.agent, self.task).get("curriculum")
 
     @property
     def name(self) -> str:
         """What the run is; a task's frozen settings are part of it, so that a run made before they were frozen
-        never stands for the cell (``kg-m3po-camera-kg-shell-pick-franka-gamma0.95-s0``)."""
+        never stands for the cell (``kg-m3po-camera-kg-shell-pick-franka-cleared-starts-gamma0.95-s0``)."""
         noise = f"-noise-{self.noise}" if self.noise else ""
-        frozen = "".join(f"-{k}{v}" for k, v in sorted(self.frozen.items()))
+        frozen = f"-{self.frozen_curriculum}" if self.frozen_curriculum else ""
+        frozen += "".join(f"-{k}{v}" for k, v in sorted(self.frozen.items()))
         tag = f"-{self.tag}" if self.tag else ""
         return f"{self.agent}-{self.obs.replace('+', '-')}-{self.task}-{self.robot}{noise}{frozen}{tag}-s{self.seed}"
 
@@ -205,6 +211,8 @@ class RunSpec:
         if b.tiny:
             for value in TINY_AGENT_SETTINGS.get(self.agent, ()):
                 args += ["--set", value]
+        if self.frozen_curriculum:
+            args += ["--curriculum", self.frozen_curriculum]
         for key, value in sorted(self.frozen.items()):
             args += ["--set", f"{key}={value}"]  # the cell's frozen settings (``train.frozen``)
         if self.noise:

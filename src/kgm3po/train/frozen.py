@@ -26,12 +26,28 @@ against them on seed 0 (expert-start resets and staged shaping on pick-place, mi
 expert-start resets on the two cover tasks) did no better, so the trainer's defaults are the best found
 (BENCHMARKS.md, "Where runs get stuck")."""
 FROZEN_BY_TASK: dict[str, dict[str, Any]] = {}
-"""Agent settings frozen for one task beyond ``FROZEN`` (M3PO and KG-M3PO; the grid passes them as ``--set``):
-task -> ``agent_config`` overrides. Empty: every task trains at ``FROZEN``."""
+"""Settings frozen for one task beyond ``FROZEN`` (M3PO and KG-M3PO; the grid passes them as ``--curriculum``
+and ``--set``): task -> a partial ``FROZEN`` of ``TASK_KEYS`` (a curriculum preset, ``agent_config``
+overrides). Empty: every task trains at ``FROZEN``."""
+TASK_KEYS = ("curriculum", "agent_config")
+"""What ``FROZEN_BY_TASK`` may set for a task."""
+
+
+def frozen_by_task(agent: str, task: str) -> dict[str, Any]:
+    """The settings frozen for this (agent, task) cell beyond ``FROZEN`` (``{}``: none; the baselines, and
+    ``task="all"``, a multi-task run, have none)."""
+    extra = FROZEN_BY_TASK.get(task, {}) if agent in FROZEN_AGENTS else {}
+    wrong = sorted(set(extra) - set(TASK_KEYS))
+    if wrong:
+        raise ValueError(f"FROZEN_BY_TASK[{task!r}] sets {', '.join(wrong)}; allowed: {', '.join(TASK_KEYS)}")
+    return extra
 
 
 def frozen_for(agent: str, task: str) -> dict[str, Any]:
-    """The frozen settings of one (agent, task) cell: ``FROZEN`` with that task's ``FROZEN_BY_TASK`` agent
-    settings for the M3PO agents (``task="all"``, a multi-task run: ``FROZEN``)."""
-    extra = FROZEN_BY_TASK.get(task, {}) if agent in FROZEN_AGENTS else {}
-    return {**FROZEN, "agent_config": {**FROZEN["agent_config"], **extra}}
+    """The frozen settings of one (agent, task) cell: ``FROZEN`` with that task's ``FROZEN_BY_TASK``."""
+    extra = frozen_by_task(agent, task)
+    return {
+        **FROZEN,
+        "curriculum": extra.get("curriculum", FROZEN["curriculum"]),
+        "agent_config": {**FROZEN["agent_config"], **extra.get("agent_config", {})},
+    }
