@@ -1,0 +1,51 @@
+"""A trained run's policy evaluated from the expert's states past a stage, beside the task's own resets.
+
+    python benchmarks/eval_from_expert_states.py RUN_DIR --first-stage cleared --episodes 20 --json F.json
+
+Every evaluation reset plays the scripted expert to a stage drawn from ``--first-stage`` on (the
+``cleared-starts`` curriculum's hand-over, ``ManipulationEnv._expert_start``) and the deterministic policy
+takes over there; the same seeds are then played from the task's own resets. Where the first succeeds and the
+second does not, the policy can finish the task but not reach the states it was handed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from kgm3po.envs.registry import make_env
+from kgm3po.eval.agent import evaluate_agent
+from kgm3po.train.trainer import load_run
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run", type=Path, help="a run directory (its newest checkpoint, else its policy.pt)")
+    p.add_argument("--first-stage", default="cleared", help="the earliest stage the expert hands over at")
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--json", type=Path, default=None)
+    args = p.parse_args()
+    cfg, agent = load_run(args.run)
+    obs = cfg.obs or "camera+kg"
+    handed = make_env(cfg.task, cfg.robot, obs_mode=obs, **cfg.env_settings)
+    names = [s.name for s in handed.task.stages]
+    if args.first_stage not in names[:-1]:
+        raise SystemExit(f"--first-stage {args.first_stage!r}: {cfg.task} has stages {', '.join(names[:-1])}")
+    handed.expert_starts.share, handed.expert_starts.first_stage = 1.0, args.first_stage
+    own = make_env(cfg.task, cfg.robot, obs_mode=obs, **cfg.env_settings)
+    out = {
+        "run": args.run.name,
+        "first_stage": args.first_stage,
+        "from_expert_states": evaluate_agent(agent, cfg.task, cfg.robot, args.episodes, obs, env=handed),
+        "own_resets": evaluate_agent(agent, cfg.task, cfg.robot, args.episodes, obs, env=own),
+    }
+    for k in ("from_expert_states", "own_resets"):
+        r = out[k]
+        print(f"{k:18s} success {r['success_rate']:.2f}  score {r['normalized_score']:.0f}  stages {r['stages']}")
+    if args.json is not None:
+        args.json.write_text(json.dumps(out, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
