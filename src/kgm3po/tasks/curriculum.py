@@ -68,8 +68,9 @@ def reward_weight(t: CurriculumTargets, step: int, p: Mapping[str, Any]) -> floa
 
 
 def expert_start_share(t: CurriculumTargets, step: int, p: Mapping[str, Any]) -> float:
-    """Move the share of resets that start from an expert's state along a linear schedule (to 0, so the
-    end of training and every evaluation start from the task's own resets)."""
+    """Move the share of resets that start from an expert's state along a linear schedule (``expert-starts``
+    anneals it to 0, ``cleared-starts`` keeps it; evaluation always starts from the task's own resets), drawn
+    from stage ``first_stage`` on where given."""
     first = p.get("first_stage")
     names = [s.name for s in t.task.stages]
     if first is not None and first not in names[:-1]:
