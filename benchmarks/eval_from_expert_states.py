@@ -5,18 +5,50 @@
 Every evaluation reset plays the scripted expert to a stage drawn from ``--first-stage`` on (the
 ``cleared-starts`` curriculum's hand-over, ``ManipulationEnv._expert_start``) and the deterministic policy
 takes over there; the same seeds are then played from the task's own resets. Where the first succeeds and the
-second does not, the policy can finish the task but not reach the states it was handed.
+second does not, the policy can finish the task but not reach the states it was handed. ``--by-start-stage``
+instead plays the hand-overs one by one and groups them by the stage the episode started at: how far each got
+and how many succeeded.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from collections import defaultdict
 from pathlib import Path
 
+import numpy as np
+import torch
+
 from kgm3po.envs.registry import make_env
-from kgm3po.eval.agent import evaluate_agent
+from kgm3po.eval.agent import EVAL_SEED, AgentPolicy, evaluate_agent
 from kgm3po.train.trainer import load_run
+
+
+def by_start_stage(agent, env, episodes: int) -> dict:
+    """Hand-over episodes grouped by their start stage: n, each episode's furthest stage, the success rate."""
+    names = [s.name for s in env.task.stages]
+    policy, found = AgentPolicy(agent), defaultdict(list)
+    torch.manual_seed(EVAL_SEED)
+    for ep in range(episodes):
+        obs, info = env.reset(seed=EVAL_SEED + ep)
+        start = int(info["privileged"]["stage"])
+        policy.reset()
+        furthest, success, done = start, 0.0, False
+        while not done:
+            obs, _, term, trunc, info = env.step(policy(obs))
+            furthest = max(furthest, int(info["privileged"]["stage"]))
+            success = max(success, float(info["privileged"]["success"]))
+            done = term or trunc
+        found[names[start - 1] if start else "none"].append((furthest, success))
+    return {
+        k: {
+            "n": len(v),
+            "furthest": [names[f - 1] if f else "none" for f, _ in v],
+            "success": float(np.mean([s for _, s in v])),
+        }
+        for k, v in found.items()
+    }
 
 
 def main() -> None:
@@ -24,6 +56,7 @@ def main() -> None:
     p.add_argument("run", type=Path, help="a run directory (its newest checkpoint, else its policy.pt)")
     p.add_argument("--first-stage", default="cleared", help="the earliest stage the expert hands over at")
     p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--by-start-stage", action="store_true", help="group the hand-overs by their start stage")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args()
     cfg, agent = load_run(args.run)
@@ -33,6 +66,12 @@ def main() -> None:
     if args.first_stage not in names[:-1]:
         raise SystemExit(f"--first-stage {args.first_stage!r}: {cfg.task} has stages {', '.join(names[:-1])}")
     handed.expert_starts.share, handed.expert_starts.first_stage = 1.0, args.first_stage
+    if args.by_start_stage:
+        grouped = by_start_stage(agent, handed, args.episodes)
+        print(args.run.name, json.dumps(grouped))
+        if args.json is not None:
+            args.json.write_text(json.dumps({"run": args.run.name, "by_start_stage": grouped}, indent=1) + "\n")
+        return
     own = make_env(cfg.task, cfg.robot, obs_mode=obs, **cfg.env_settings)
     out = {
         "run": args.run.name,
