@@ -4,8 +4,8 @@
 
 One process, the two writers interleaved round by round on the same observation (pick-cube, Franka, after a
 reset), ``camera`` and ``camera+kg``: ``gymnasium.vector.utils.write_to_shared_memory`` (what a worker used to
-call per env and step) and ``kgm3po.envs.vector._write_views`` through the NumPy views that
-``_shared_views`` makes once per worker. The best of ``--repeat`` timings of ``--number`` writes each, in
+call per env and step) and ``kgm3po.envs.vector._write_views`` through the NumPy views that a worker makes
+once with ``read_from_shared_memory``. The best of ``--repeat`` timings of ``--number`` writes each, in
 microseconds per write; both writers' bytes are checked equal.
 """
 
@@ -21,7 +21,7 @@ import numpy as np
 from gymnasium.vector.utils import create_shared_memory, read_from_shared_memory, write_to_shared_memory
 
 from kgm3po.envs import make_env
-from kgm3po.envs.vector import _shared_views, _write_views
+from kgm3po.envs.vector import _write_views
 from kgm3po.provenance import provenance
 
 
@@ -36,7 +36,7 @@ def _measure(obs_mode: str, number: int, repeat: int, rounds: int) -> dict:
     obs, _ = env.reset(seed=0)
     space = env.observation_space
     shm = create_shared_memory(space, n=4, ctx=mp.get_context("forkserver"))
-    views = _shared_views(space, shm)
+    views = read_from_shared_memory(space, shm, n=4)
     arms = {
         "gymnasium": lambda: write_to_shared_memory(space, 1, obs, shm),
         "views": lambda: _write_views(views, 2, obs),

@@ -36,7 +36,6 @@ from gymnasium.vector.utils import (
     batch_space,
     create_shared_memory,
     read_from_shared_memory,
-    write_to_shared_memory,
 )
 
 from kgm3po.envs.manip_env import ManipulationEnv
@@ -64,22 +63,16 @@ def reset_with_retries(env: gym.Env, seed: int | None, options: dict | None, ind
         return obs, (dict(info, reset_failures=failures) if failures else info)
 
 
-def _shared_views(space: gym.Space, shm: Any) -> Any:
-    """NumPy arrays (envs first) over the shared memory of a Dict / Box space, nested as the space; None for
-    any other space. Writing through them skips Gymnasium's per-write buffer lookup, which for the graph's
-    several arrays cost more than the copies."""
-    if isinstance(space, gym.spaces.Dict):
-        views = {k: _shared_views(sub, shm[k]) for k, sub in space.spaces.items()}
-        return None if any(v is None for v in views.values()) else views
-    if isinstance(space, gym.spaces.Box):
-        return np.frombuffer(shm.get_obj(), dtype=space.dtype).reshape((-1, *space.shape))
-    return None
-
-
 def _write_views(views: Any, index: int, value: Any) -> None:
+    """Write env ``index``'s observation ``value`` through ``views`` (``read_from_shared_memory``'s arrays over
+    the shared memory, made once per worker): Gymnasium's ``write_to_shared_memory`` looks every buffer up
+    again on each write, which for the graph's several arrays cost more than the copies."""
     if isinstance(views, dict):
         for key, sub in views.items():
             _write_views(sub, index, value[key])
+    elif isinstance(views, tuple):
+        for sub, part in zip(views, value, strict=True):
+            _write_views(sub, index, part)
     else:
         views[index] = value
 
@@ -87,7 +80,7 @@ def _write_views(views: Any, index: int, value: Any) -> None:
 class _EnvGroup:
     """The envs of one worker; shared by the in-process and the multi-process paths."""
 
-    def __init__(self, fns: Sequence[EnvFn], offset: int, space: gym.Space, shm: Any) -> None:
+    def __init__(self, fns: Sequence[EnvFn], offset: int, space: gym.Space, shm: Any, num_envs: int) -> None:
         self.envs = [fn() for fn in fns]
         self.offset, self.space, self.shm = offset, space, shm
         self.batched = [e for e in self.envs if isinstance(e, ManipulationEnv) and e.kg is not None]
@@ -96,14 +89,11 @@ class _EnvGroup:
             self.batched = []  # a mixed group (other env types) steps each env on its own
         for env in self.batched:
             env.defer_graph = True
-        self._views = _shared_views(space, shm)
-        """Arrays over the shared memory, one per leaf space, made once (None: a space other than Dict / Box)."""
+        self._views = read_from_shared_memory(space, shm, n=num_envs)
+        """The whole batch's arrays over the shared memory, nested as the space (made once)."""
 
     def _write(self, i: int, obs: Any) -> None:
-        if self._views is None:
-            write_to_shared_memory(self.space, self.offset + i, obs, self.shm)
-        else:
-            _write_views(self._views, self.offset + i, obs)
+        _write_views(self._views, self.offset + i, obs)
 
     def reset(self, seeds: list[int | None], options: dict | None) -> list[dict]:
         infos = []
@@ -146,11 +136,11 @@ class _EnvGroup:
             env.close()
 
 
-def _worker(pipe: Any, fns: CloudpickleWrapper, offset: int, space: gym.Space, shm: Any) -> None:
+def _worker(pipe: Any, fns: CloudpickleWrapper, offset: int, space: gym.Space, shm: Any, num_envs: int) -> None:
     # llvmpipe's thread count (LP_NUM_THREADS) is set by kgm3po.sim.gl before the worker's first GL context
     group = None
     try:
-        group = _EnvGroup(fns.fn, offset, space, shm)
+        group = _EnvGroup(fns.fn, offset, space, shm, num_envs)
         pipe.send(("ok", None))
         while True:
             cmd, payload = pipe.recv()
@@ -208,7 +198,7 @@ class BatchedVectorEnv(VectorEnv):
         self._procs: list[Any] = []
         self.closed = False
         if num_workers == 0:
-            self._local = _EnvGroup(env_fns, 0, self.single_observation_space, self._shm)
+            self._local = _EnvGroup(env_fns, 0, self.single_observation_space, self._shm, self.num_envs)
             return
         for sl in self._slices:
             parent, child = ctx.Pipe()
@@ -220,6 +210,7 @@ class BatchedVectorEnv(VectorEnv):
                     sl.start,
                     self.single_observation_space,
                     self._shm,
+                    self.num_envs,
                 ),
                 daemon=True,
             )
