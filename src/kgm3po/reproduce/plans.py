@@ -179,7 +179,7 @@ class RunSpec:
     @property
     def frozen(self) -> dict[str, object]:
         """The agent settings frozen for this run's task (``train.frozen.FROZEN_BY_TASK``; mostly none)."""
-        return dict(frozen_by_task(self.agent, self.task).get("agent_config", {}))
+        return frozen_by_task(self.agent, self.task).get("agent_config", {})
 
     @property
     def frozen_curriculum(self) -> str | None:

@@ -47,8 +47,4 @@ def frozen_by_task(agent: str, task: str) -> dict[str, Any]:
 def frozen_for(agent: str, task: str) -> dict[str, Any]:
     """The frozen settings of one (agent, task) cell: ``FROZEN`` with that task's ``FROZEN_BY_TASK``."""
     extra = frozen_by_task(agent, task)
-    return {
-        **FROZEN,
-        "curriculum": extra.get("curriculum", FROZEN["curriculum"]),
-        "agent_config": {**FROZEN["agent_config"], **extra.get("agent_config", {})},
-    }
+    return {**FROZEN, **extra, "agent_config": {**FROZEN["agent_config"], **extra.get("agent_config", {})}}
