@@ -22,25 +22,29 @@ import torch
 
 from kgm3po.envs.registry import make_env
 from kgm3po.eval.agent import EVAL_SEED, AgentPolicy, evaluate_agent
+from kgm3po.eval.rollouts import Transition, play
 from kgm3po.train.trainer import load_run
 
 
 def by_start_stage(agent, env, episodes: int) -> dict:
-    """Hand-over episodes grouped by their start stage: n, each episode's furthest stage, the success rate."""
+    """Hand-over episodes grouped by their start stage: n, each episode's furthest stage, the success rate (an
+    episode succeeded if the task's success held at any step)."""
     names = [s.name for s in env.task.stages]
-    policy, found = AgentPolicy(agent), defaultdict(list)
+    starts: list[int] = []
+    success: list[float] = []
+
+    def on_step(_, t: Transition) -> None:
+        q = t.info["privileged"]
+        if t.action is None:
+            starts.append(int(q["stage"]))
+            success.append(0.0)
+        success[-1] = max(success[-1], float(q["success"]))
+
     torch.manual_seed(EVAL_SEED)
-    for ep in range(episodes):
-        obs, info = env.reset(seed=EVAL_SEED + ep)
-        start = int(info["privileged"]["stage"])
-        policy.reset()
-        furthest, success, done = start, 0.0, False
-        while not done:
-            obs, _, term, trunc, info = env.step(policy(obs))
-            furthest = max(furthest, int(info["privileged"]["stage"]))
-            success = max(success, float(info["privileged"]["success"]))
-            done = term or trunc
-        found[names[start - 1] if start else "none"].append((furthest, success))
+    stats = play(env, AgentPolicy(agent), [EVAL_SEED + ep for ep in range(episodes)], on_step=on_step)
+    found = defaultdict(list)
+    for start, furthest, ok in zip(starts, stats.stages, success, strict=True):
+        found[names[start - 1] if start else "none"].append((furthest, ok))
     return {
         k: {
             "n": len(v),

@@ -18,6 +18,7 @@ import torch
 
 from kgm3po.envs.registry import make_env
 from kgm3po.eval.agent import EVAL_SEED, AgentPolicy
+from kgm3po.eval.rollouts import Transition, play
 from kgm3po.train.trainer import load_run
 
 
@@ -33,23 +34,23 @@ def main() -> None:
     print("hand-over (stage, cover_grasped, tcp_to_target):", rows)
     cfg, agent = load_run(Path(sys.argv[1]))
     env = make_env("shell-pick", "franka", obs_mode="camera+kg", **cfg.env_settings)
-    policy = AgentPolicy(agent)
+    episodes: list[dict] = []
+
+    def on_step(_, t: Transition) -> None:
+        q = t.info["privileged"]
+        if t.action is None:
+            episodes.append({"cleared_at": None, "held": []})
+            return
+        e = episodes[-1]
+        if q["cleared"] and e["cleared_at"] is None:
+            e["cleared_at"] = t.step
+        if e["cleared_at"] is not None:
+            e["held"].append(q["cover_grasped"])
+        e["final"] = round(q["tcp_to_target"], 3)
+
     torch.manual_seed(EVAL_SEED)
-    out = []
-    for ep in range(10):
-        obs, info = env.reset(seed=EVAL_SEED + ep)
-        policy.reset()
-        done, held, cleared_at, t = False, [], None, 0
-        while not done:
-            obs, _, term, trunc, info = env.step(policy(obs))
-            t += 1
-            q = info["privileged"]
-            if q["cleared"] and cleared_at is None:
-                cleared_at = t
-            if cleared_at is not None:
-                held.append(q["cover_grasped"])
-            done = term or trunc
-        out.append((cleared_at, float(np.mean(held)) if held else None, round(q["tcp_to_target"], 3)))
+    play(env, AgentPolicy(agent), [EVAL_SEED + ep for ep in range(10)], on_step=on_step)
+    out = [(e["cleared_at"], float(np.mean(e["held"])) if e["held"] else None, e["final"]) for e in episodes]
     print("own resets (step cleared, share of later steps holding the cover, final tcp_to_target):", out)
 
 
