@@ -117,12 +117,32 @@ def test_fully_observable_targets_are_visible():
     assert seen >= 18
 
 
+@pytest.mark.parametrize("task", ["po-pick-place", "shell-pick"])
+def test_a_cover_pushed_along_with_its_cube_clears_nothing(task):
+    env = make_env(task, "franka", obs_mode="state", randomisation="none")
+    env.reset(seed=0)
+    sim, t = env.sim, env.task
+    cover = t.cover_body if task == "po-pick-place" else t.cover_bodies[t.target]
+    shift = np.array([0.12, 0.0, 0.0])  # cover and cube slid 12 cm together: the cube still under it
+    for body in (cover, t.target_body):
+        t.set_free_pose(sim, body, sim.data.xpos[body] + shift, 0.0)
+    sim.forward()
+    ev = t.evaluate(sim)
+    assert not ev["cleared"] and ev["cover_clearance"] < 0
+    t.set_free_pose(sim, cover, sim.data.xpos[t.target_body] + np.array([0.0, 0.10, 0.0]), 0.0)
+    sim.forward()  # the cover set 10 cm beside the cube: its rim is past the cube's footprint
+    ev = t.evaluate(sim)
+    assert ev["cleared"] and ev["cover_clearance"] >= t.config.clear_margin
+    assert ev["potential"] > -1.0
+
+
 def test_po_pick_place_needs_the_cover_moved_first():
     env = make_env("po-pick-place", "franka", obs_mode="state", randomisation="none")
     env.reset(seed=0)
     sim, task = env.sim, env.task
     drop = task.drop_point(sim, task.config.half) - np.array([0, 0, 0.02])
-    task.set_free_pose(sim, task.target_body, drop, 0.0)  # target teleported into the bin, cover never moved
+    task.set_free_pose(sim, task.target_body, drop, 0.0)  # target teleported into the bin,
+    task.set_free_pose(sim, task.cover_body, drop * [1, 1, 0], 0.0)  # the cover still over it
     sim.forward()
     ev = task.evaluate(sim)
     assert ev["in_bin"] and not ev["cleared"] and not ev["success"]

@@ -125,6 +125,13 @@ class CoverSpec:
     knob_friction: float = 1.0
     """Sliding friction of the knob (MuJoCo's default 1; a rubber knob grips better)."""
 
+    def clearance(self, cover_xy: np.ndarray, cube_xy: np.ndarray, cube_half: float) -> float:
+        """How far (xy, m) the rim stands outside the circle around a cube's footprint; negative while the
+        cover still overlaps the cube. Measured from the cube where it is now, so a cover pushed along with
+        the cube inside it stays over it."""
+        gap = float(np.linalg.norm(np.asarray(cover_xy)[:2] - np.asarray(cube_xy)[:2]))
+        return gap - self.bottom_radius - cube_half * float(np.sqrt(2))
+
 
 def add_cover(builder: SceneBuilder, name: str, spec: CoverSpec, rgba=(0.9, 0.45, 0.1, 1.0)) -> None:
     """A hollow cone-shaped cover (a ring of tilted panels, a cap and a knob) that can hide a cube under it.

@@ -9,9 +9,9 @@ Randomisation:
     split's region with clearances; yaws, colours, target choice and goal template as pick-cube.
     ``novel``: held-out colours, 4.8 cm cubes, target outside the ``train`` region.
 Success:
-    The cover has moved >= ``clear_distance`` (6 cm) from where it covered the target, and then the
-    pick-place condition holds (target in the bin footprint, below rim + 1 cm, released). Failure: a cube
-    or the cover leaves the table. Horizon 48.
+    The cover's rim has stood ``clear_margin`` (1 cm) outside the target's footprint (the cube where it
+    then was, so pushing both together does not count), and then the pick-place condition holds (target in
+    the bin footprint, below rim + 1 cm, released). Failure: a cube or the cover leaves the table. Horizon 48.
 """
 
 from __future__ import annotations
@@ -35,8 +35,9 @@ from kgm3po.tasks.stages import PLACE, UNCOVER, after
 
 @dataclass
 class POPickPlaceConfig(PickPlaceConfig):
-    clear_distance: float = 0.06
-    """The cover counts as moved once its centre is this far (xy, m) from where it started."""
+    clear_margin: float = 0.01
+    """The cover counts as moved once its rim stands this far (xy, m) outside the target cube's footprint
+    (``CoverSpec.clearance``), wherever the cube now is."""
 
 
 class POPickPlace(BinMixin, CubeTask):
@@ -105,19 +106,19 @@ class POPickPlace(BinMixin, CubeTask):
     def evaluate(self, sim: MujocoBackend) -> dict[str, float]:
         q = self.cube_quantities(sim)
         cover = sim.data.xpos[self.cover_body]
-        moved = float(np.linalg.norm(cover[:2] - self.cover_start[:2]))
-        self.cleared = self.cleared or moved >= self.config.clear_distance
+        clearance = self.cover_spec.clearance(cover, sim.data.xpos[self.target_body], self.config.half)
+        self.cleared = self.cleared or clearance >= self.config.clear_margin
         self.place_quantities(sim, q)
         tcp, _ = sim.tcp_pose()
         q["tcp_to_cover"] = float(np.linalg.norm(tcp - self.knob_point(sim)))
-        q["cover_moved"] = moved
+        q["cover_clearance"] = clearance
         q["cover_grasped"] = float(sim.grasping(self.cover_mask))
         q["cleared"] = float(self.cleared)
         q["failure"] = float(q["failure"] or off_table(cover))
         if self.cleared:
             q["potential"] = q["place_potential"]
         else:  # stage 0 is always below stage 1, so clearing the cover raises the potential
-            q["potential"] = -1.0 - q["tcp_to_cover"] - max(0.0, self.config.clear_distance - moved)
+            q["potential"] = -1.0 - q["tcp_to_cover"] - max(0.0, self.config.clear_margin - clearance)
         q["success"] = float(self.cleared and q["in_bin"])
         return q
 

@@ -43,8 +43,10 @@ PARKED_Z = -0.3
 
 @dataclass
 class ShellPickConfig(CubeTaskConfig):
-    clear_distance: float = 0.06
-    """The target's cover counts as moved once its centre is this far (xy, m) from where it came down."""
+    clear_margin: float = 0.01
+    """The target's cover counts as moved once its rim stands this far (xy, m) outside the target cube's
+    footprint (``CoverSpec.clearance``), wherever the cube now is: pushing the cover along with the cube
+    inside it clears nothing."""
 
 
 class ShellPick(CubeTask):
@@ -127,15 +129,16 @@ class ShellPick(CubeTask):
     def evaluate(self, sim: MujocoBackend) -> dict[str, float]:
         q = self.cube_quantities(sim)
         cover = sim.data.xpos[self.cover_bodies[self.target]]
-        moved = float(np.linalg.norm(cover[:2] - self.cover_starts[self.target][:2]))
-        self.cleared = self.cleared or moved >= self.config.clear_distance
+        cube = sim.data.xpos[self.cube_bodies[self.target]]
+        clearance = self.cover_spec.clearance(cover, cube, self.config.half)
+        self.cleared = self.cleared or clearance >= self.config.clear_margin
         lift = self.config.lift_height
         grasped = bool(q["grasped"])
         to_goal = max(0.0, lift - q["target_height"]) if grasped else lift
         tcp, _ = sim.tcp_pose()
         q.update(
             tcp_to_cover=float(np.linalg.norm(tcp - self.knob_point(sim, self.target))),
-            cover_moved=moved,
+            cover_clearance=clearance,
             cover_grasped=float(sim.grasping(self.cover_masks[self.target])),
             cleared=float(self.cleared),
             lifted=float(grasped and q["target_height"] >= 0.4 * lift),
@@ -146,7 +149,7 @@ class ShellPick(CubeTask):
         if self.cleared:
             q["potential"] = -q["tcp_to_target"] - to_goal
         else:  # below every cleared value, so moving the right cover raises the potential
-            q["potential"] = -1.0 - q["tcp_to_cover"] - max(0.0, self.config.clear_distance - moved)
+            q["potential"] = -1.0 - q["tcp_to_cover"] - max(0.0, self.config.clear_margin - clearance)
         return q
 
     def extra_state(self, sim: MujocoBackend) -> np.ndarray:

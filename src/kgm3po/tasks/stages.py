@@ -52,8 +52,12 @@ PLACE = (
     Stage("in_bin", flag("success")),
 )
 """The pick and place into the bin: carried over the footprint (held, or falling once released), in the bin."""
-UNCOVER = (Stage("at_cover", near("tcp_to_cover")), Stage("cleared", flag("cleared")))
-"""Taking the target's cover off: the TCP at its knob, the cover moved clear."""
+UNCOVER = (
+    Stage("at_cover", lambda q: q["tcp_to_cover"] <= REACH_TOLERANCE or q["cover_grasped"] > 0.0),
+    Stage("cleared", flag("cleared")),
+)
+"""Taking the target's cover off: the TCP at its knob (or holding the cover, which may sway in the grip as it
+is carried), the cover moved clear."""
 
 
 def stage_index(stages: Sequence[Stage], q: Mapping[str, float]) -> int:
