@@ -2,14 +2,25 @@
 
 from __future__ import annotations
 
+import json
+import shutil
 from pathlib import Path
 
 import pytest
 
 from kgm3po.cli.main import _settings
-from kgm3po.report.build import Run, controls_table, cost_table, provenance_line, run_variant, stage_table
+from kgm3po.report.build import (
+    Run,
+    controls_table,
+    cost_table,
+    load_runs,
+    provenance_line,
+    run_variant,
+    stage_table,
+)
 from kgm3po.reproduce.plans import CONTROLS
 from kgm3po.train.frozen import FROZEN
+from kgm3po.train.revisions import task_revisions
 from kgm3po.train.trainer import training_reward_weights
 
 LEVELS = training_reward_weights(0.8, ["pick-place"])
@@ -82,3 +93,16 @@ def test_cost_rows_leave_resumed_runs_out_and_show_measured_cpu_hours():
     row = dict(zip(header, rows[0], strict=True))
     assert row["n"] == "2" and row["wall s"] == "5400" and row["left out"] == "1 resumed"
     assert row["CPU-h"] == "2.00 (n=2)"  # measured over every segment, so a resumed run counts here
+
+
+def test_a_run_of_a_task_revised_since_is_kept_out_of_the_main_table(tmp_path: Path):
+    run = tmp_path / "m3po-camera-shell-pick-franka-s0"
+    shutil.copytree(Path("benchmarks/results/reproduce/single-task/m3po-camera-pick-cube-franka-s0"), run)
+    cfg = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**cfg, "task": "shell-pick"}))
+    (run / "settings.json").write_text("{}")  # no revisions recorded: the task's first
+    (before,) = load_runs([tmp_path])
+    assert before.label.startswith("m3po [") and "task shell-pick r1 (now r" in before.label
+    (run / "settings.json").write_text(json.dumps({"task_revisions": task_revisions(["shell-pick"])}))
+    (after,) = load_runs([tmp_path])
+    assert "task shell-pick" not in after.label

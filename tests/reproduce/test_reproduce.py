@@ -19,13 +19,17 @@ from kgm3po.reproduce.grid import (
     EVAL_OVERHEAD,
     SPS_SIDE_BY_SIDE,
     GridBusyError,
+    _task_args,
     core_hours,
     dry_run,
     grid_lock,
     locate,
     run_state,
+    set_aside,
 )
 from kgm3po.reproduce.plans import PLANS, grid
+from kgm3po.tasks import task_class
+from kgm3po.train.revisions import outdated_label, task_revisions
 from tests.train.processes import descendants, is_ray, wait_gone
 
 SMOKE = ["single-task", "--budget", "smoke", "--seeds", "1", "--tasks", "pick-cube", "--agents", "m3po,kg-m3po"]
@@ -85,6 +89,29 @@ def test_a_finished_run_counts_wherever_it_lies_under_out(tmp_path: Path):
     assert locate(spec, tmp_path) == spec.directory(tmp_path)  # a partial run elsewhere is not this cell's
     (elsewhere / "summary.json").write_text("{}")
     assert locate(spec, tmp_path) == elsewhere and dry_run([spec], tmp_path)[0].startswith("done")
+
+
+def test_a_run_of_a_revised_task_is_set_aside_and_its_cell_trained_again(tmp_path: Path):
+    (spec,) = grid("po", "cpu", seeds=1, tasks=["shell-pick"], agents=["kg-m3po"])
+    run = spec.directory(tmp_path)
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"agent": "kg-m3po", "task": "shell-pick"}))
+    (run / "summary.json").write_text("{}")
+    (run / "settings.json").write_text("{}")  # written before runs recorded revisions: revision 1
+    assert task_class("shell-pick").revision > 1 and run_state(run) == "outdated"
+    assert dry_run([spec], tmp_path)[0].startswith("outdated")
+    assert outdated_label(run) == f"task shell-pick r1 (now r{task_class('shell-pick').revision})"
+    args = _task_args(spec, tmp_path)
+    moved = tmp_path / "po" / "superseded" / f"{spec.name}.shell-pick-r1"
+    assert (moved / "summary.json").is_file() and not run.exists() and "--resume" not in args
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"agent": "kg-m3po", "task": "shell-pick"}))
+    (run / "summary.json").write_text("{}")
+    (run / "settings.json").write_text(json.dumps({"task_revisions": task_revisions(["shell-pick"])}))
+    assert run_state(run) == "done" and locate(spec, tmp_path) == run
+    with pytest.raises(FileExistsError, match="move it away"):
+        (run / "settings.json").write_text("{}")
+        set_aside(run)
 
 
 def test_a_second_grid_on_the_same_out_is_refused_at_once(tmp_path: Path):

@@ -254,6 +254,14 @@ def test_the_graph_ablations_and_the_memory_train_evaluate_and_resume(tmp_path: 
     assert 0 <= ev["normalized_score"] <= 1000
 
 
+def test_settings_record_the_revision_of_each_task_trained_on():
+    from kgm3po.tasks import TASK_ORDER, task_class
+    from kgm3po.train.trainer import TrainConfig
+
+    assert TrainConfig(task="shell-pick").settings_tree()["task_revisions"] == {"shell-pick": 2}
+    assert TrainConfig(task="all").settings_tree()["task_revisions"] == {t: task_class(t).revision for t in TASK_ORDER}
+
+
 def test_settings_record_the_frozen_defaults_and_what_a_run_departs_from():
     from kgm3po.train.frozen import FROZEN_ON
     from kgm3po.train.trainer import TrainConfig

@@ -4,7 +4,8 @@ A run is any directory holding ``config.json``, ``metrics.csv`` and its final ev
 ``summary.json``; ``eval-novel.json`` where present); a run still in progress is left out. Runs are grouped
 by (agent, obs, task, robot, graph noise) and pool only like with like: a run whose training settings differ
 from the grid's frozen ones (``train.frozen.frozen_for``: curriculum, reward-weight, agent or graph overrides) is shown
-apart, its agent labelled with the settings that differ (``run_variant``). A cell's figure is the mean over
+apart, its agent labelled with the settings that differ (``run_variant``), and so is a run of a task revised
+since it trained (``train.revisions``). A cell's figure is the mean over
 its seeds with a 95 % bootstrap interval, and aggregates over tasks are rliable's IQM, mean and optimality
 gap with stratified-bootstrap intervals, plus the probability that camera+kg improves on camera. Every cell
 says its n; a cell with no run says ``not run``. The output (Markdown, LaTeX, CSV, PNG, ``index.html``)
@@ -36,6 +37,7 @@ from kgm3po.knowledge.config import kg_config
 from kgm3po.reproduce.plans import BASELINES, CONTROL_TASKS, CONTROLS
 from kgm3po.tasks import TASK_ORDER, task_class
 from kgm3po.train.frozen import frozen_for
+from kgm3po.train.revisions import outdated_label
 from kgm3po.train.run_dir import load_config, read_json
 from kgm3po.train.run_log import read_metrics
 from kgm3po.train.summary import run_summary
@@ -154,7 +156,7 @@ def load_runs(paths: list[Path]) -> list[Run]:
         noise = (cfg.get("kg") or {}).get("noise", "clean") if cfg.get("obs") == "camera+kg" else ""
         runs.append(
             Run(d, cfg["agent"], cfg.get("obs", ""), cfg["task"], cfg["robot"], int(cfg["seed"]), noise, rows,
-                summary, novel, run_variant(cfg))
+                summary, novel, ", ".join(filter(None, (run_variant(cfg), outdated_label(d)))))
         )  # fmt: skip
     return runs
 

@@ -8,7 +8,8 @@ cluster). The child is tied to its Ray worker (it dies with it), so stopping ``r
 the runs, each keeping its last checkpoint.
 The ``generalisation`` plan evaluates every finished run of ``OUT`` on the ``novel`` split instead. One grid
 runs per ``OUT`` at a time (``grid_lock``), and a finished run counts for its cell wherever it lies under
-``OUT`` (``locate``: runs of one cell made by another plan).
+``OUT`` (``locate``: runs of one cell made by another plan), unless its task was revised since it trained:
+then the grid sets it aside under ``superseded/`` and trains the cell again.
 """
 
 from __future__ import annotations
@@ -27,7 +28,11 @@ from pathlib import Path
 from typing import Any
 
 from kgm3po.reproduce.plans import PLANS, RunSpec
+from kgm3po.train.revisions import outdated
 from kgm3po.train.run_dir import write_json
+
+SUPERSEDED = "superseded"
+"""Where, beside a plan's runs, the grid keeps the runs it trained again because their task was revised."""
 
 SPS_2_CORES = {
     ("kg-m3po", "camera+kg"): 170.0,
@@ -114,9 +119,10 @@ def locate(spec: RunSpec, out: Path) -> Path:
 
 
 def run_state(run_dir: Path) -> str:
-    """``done`` (final ``summary.json`` written), ``partial`` (a run was started there) or ``missing``."""
+    """``done`` (final ``summary.json`` written), ``outdated`` (done, on a task revised since:
+    ``train.revisions``), ``partial`` (a run was started there) or ``missing``."""
     if (run_dir / "summary.json").is_file():
-        return "done"
+        return "outdated" if outdated(run_dir) else "done"
     if (run_dir / "config.json").is_file():
         return "partial"
     return "missing"
@@ -174,8 +180,25 @@ def train_subprocess(args: list[str], log: Path) -> dict[str, Any]:
     return {"returncode": proc.returncode, "seconds": time.perf_counter() - t0, "last_line": tail}
 
 
+def set_aside(run_dir: Path) -> Path:
+    """Move an outdated run to ``superseded/<name>.<tasks and revisions>`` beside it (kept, never deleted), so
+    that its cell is trained again in its place; returns where it went."""
+    label = "-".join(f"{t}-r{old}" for t, (old, _) in sorted(outdated(run_dir).items()))
+    dest = run_dir.parent / SUPERSEDED / f"{run_dir.name}.{label}"
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    if dest.exists():
+        raise FileExistsError(f"{dest} exists already: move it away before the grid sets {run_dir.name} aside")
+    run_dir.rename(dest)
+    log = run_dir.parent / f"{run_dir.name}.log"
+    if log.is_file():
+        log.rename(dest.parent / f"{dest.name}.log")
+    return dest
+
+
 def _task_args(spec: RunSpec, out: Path) -> list[str]:
     run_dir = spec.directory(out)
+    if run_state(run_dir) == "outdated":
+        set_aside(run_dir)
     args = spec.train_args(run_dir)
     return [*args, "--resume"] if run_state(run_dir) == "partial" else args
 

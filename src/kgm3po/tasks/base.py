@@ -119,6 +119,9 @@ class Task(ABC):
     """CLI / registry name, e.g. ``pick-cube``; a class that sets it registers itself in ``TASKS``."""
     task_index: ClassVar[int]
     """Position in the ``task_id`` one-hot (fixed per task: trained agents depend on it)."""
+    revision: ClassVar[int] = 1
+    """Raised whenever the task's reward, success or stage tests change meaning; every run records the
+    revisions it trained on, and a run of an older one is no longer a cell of the grid (``train.revisions``)."""
     objects: ClassVar[dict[str, ObjectInfo]] = {"table": ObjectInfo("table")}
     """Labels and affordances of the instances this task class adds, by instance name; a subclass's entries
     join those of its bases (``object_info``)."""

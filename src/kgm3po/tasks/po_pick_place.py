@@ -44,6 +44,7 @@ class POPickPlace(BinMixin, CubeTask):
     __doc__ = __doc__
     task_id = "po-pick-place"
     task_index = 4
+    revision = 2  # 2: the cover is cleared when off the cube, not when moved from its start
     objects: ClassVar[dict[str, ObjectInfo]] = {
         "cover": ObjectInfo("cone cover", frozenset({"graspable", "movable", "container"}))
     }

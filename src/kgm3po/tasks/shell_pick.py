@@ -53,6 +53,7 @@ class ShellPick(CubeTask):
     __doc__ = __doc__
     task_id = "shell-pick"
     task_index = 5
+    revision = 2  # 2: the cover is cleared when off the cube, not when moved from its start
     objects: ClassVar[dict[str, ObjectInfo]] = {
         f"cover_{i}": ObjectInfo("cone cover", frozenset({"graspable", "movable", "container"})) for i in range(COVERS)
     }

@@ -41,6 +41,7 @@ from kgm3po.train.checkpoint import CheckpointManager, capture_rng, load_checkpo
 from kgm3po.train.collect import VectorCollector
 from kgm3po.train.cost import RunCost
 from kgm3po.train.frozen import FROZEN_ON, frozen_for
+from kgm3po.train.revisions import SETTINGS_KEY, task_revisions
 from kgm3po.train.run_dir import check_resume, load_config, make_run_dir, save_config, write_json
 from kgm3po.train.run_log import RunLogger
 from kgm3po.train.summary import run_record
@@ -239,6 +240,7 @@ class TrainConfig:
             "env": {"randomisation": self.randomisation, "split": self.split, "reward_weights": self.reward_weights},
             "curriculum": describe(without_pinned(preset_terms(self.curriculum), tuple(self.reward_weights))),
             "frozen": self.frozen_departures(),
+            SETTINGS_KEY: task_revisions(self.tasks),
         }
 
     def frozen_departures(self) -> dict[str, Any]:
