@@ -97,7 +97,8 @@ def test_cost_rows_leave_resumed_runs_out_and_show_measured_cpu_hours():
 
 def test_a_run_of_a_task_revised_since_is_kept_out_of_the_main_table(tmp_path: Path):
     run = tmp_path / "m3po-camera-shell-pick-franka-s0"
-    shutil.copytree(Path("benchmarks/results/reproduce/single-task/m3po-camera-pick-cube-franka-s0"), run)
+    committed = Path(__file__).parents[2] / "benchmarks/results/reproduce/single-task/m3po-camera-pick-cube-franka-s0"
+    shutil.copytree(committed, run)
     cfg = json.loads((run / "config.json").read_text())
     (run / "config.json").write_text(json.dumps({**cfg, "task": "shell-pick"}))
     (run / "settings.json").write_text("{}")  # no revisions recorded: the task's first
