@@ -37,8 +37,9 @@ def recorded_revisions(run_dir: Path) -> dict[str, int]:
 
 def outdated(run_dir: Path) -> dict[str, tuple[int, int]]:
     """The tasks revised since the run trained: task -> (the run's revision, the current one)."""
-    now = task_revisions(list(recorded_revisions(run_dir)))
-    return {t: (r, now[t]) for t, r in recorded_revisions(run_dir).items() if r < now[t]}
+    recorded = recorded_revisions(run_dir)
+    now = task_revisions(list(recorded))
+    return {t: (r, now[t]) for t, r in recorded.items() if r < now[t]}
 
 
 def outdated_label(run_dir: Path) -> str:
