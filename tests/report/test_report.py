@@ -38,9 +38,12 @@ def test_run_variant_names_only_the_settings_that_differ_from_the_defaults():
     assert run_variant({**base, "agent_config": {"size": "tiny"}}) == "size=tiny"
 
 
-def _run(seed: int, variant: str, stages: dict[str, float] | None, mujoco: str | None) -> Run:
+def _run(
+    seed: int, variant: str, stages: dict[str, float] | None, mujoco: str | None, failed: float | None = None
+) -> Run:
     summary = {"success": 0.5, "commit": "abc1234", "machine": "x86_64, 2 cores, Linux",
                "stages": {"pick-place": stages} if stages else None,
+               "failures": {"pick-place": failed} if failed is not None else None,
                "provenance": {"packages": {"mujoco": mujoco}} if mujoco else None}  # fmt: skip
     return Run(Path(f"r{seed}"), "kg-m3po", "camera+kg", "pick-place", "franka", seed, "clean", [], summary,
                None, variant)  # fmt: skip
@@ -52,8 +55,15 @@ def test_stage_table_and_provenance_keep_variants_apart():
     _, _, rows = stage_table(runs)
     assert [r[1] for r in rows] == ["kg-m3po", "kg-m3po [curriculum=expert-starts]"]
     assert rows[0][4] == "1" and rows[0][5].startswith("reach 1.00 · grasp 0.50") and "in_bin 0.00" in rows[0][5]
+    assert rows[0][6] == "–"  # no seed's evaluation recorded the failure share
     line = provenance_line(runs)
     assert "commits abc1234" in line and "MuJoCo 4.2.0, unrecorded (1)" in line
+
+
+def test_stage_table_says_how_many_episodes_ended_by_failure():
+    shares = {"reach": 1.0, "grasp": 0.5, "lift": 0.5, "over_bin": 0.0, "in_bin": 0.0}
+    _, header, rows = stage_table([_run(0, "", shares, None, 0.25), _run(1, "", shares, None, 0.75)])
+    assert header[6] == "ended by failure" and rows[0][4] == "2" and rows[0][6] == "0.50"
 
 
 def test_controls_table_pools_each_switch_apart_and_says_n():

@@ -84,5 +84,17 @@ def test_evaluation_stage_shares():
     env = make_env("pick-cube", "franka", obs_mode="state")
     expert = env.task.expert()
     stats = play(env, lambda obs: expert.act(env.sim, env.task), [0, 1], on_reset=expert.reset)
-    assert stats.stages == [3, 3]
+    assert stats.stages == [3, 3] and stats.failures == [False, False]
     assert stage_shares(env.task.stages, [3, 1, 0, 2]) == {"reach": 0.75, "grasp": 0.5, "lift": 0.25}
+
+
+def test_evaluation_counts_an_episode_ended_by_failure():
+    env = make_env("pick-cube", "franka", obs_mode="state")
+    task = env.task
+
+    def knock_a_cube_off(obs):  # the first step finds a cube under the table top: the task's failure
+        task.set_free_pose(env.sim, task.cube_bodies[1], np.array([0.5, 0.0, -0.3]), 0.0)
+        return np.zeros(7)
+
+    stats = play(env, knock_a_cube_off, [0])
+    assert stats.failures == [True] and stats.successes == [False] and stats.lengths == [1]

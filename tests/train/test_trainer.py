@@ -64,6 +64,7 @@ def test_train_then_eval(tmp_path: Path, agent: str, cli):
     assert list(summary["tasks"]["pick-cube"]["stages"]) == ["reach", "grasp", "lift"]  # share per stage
     record = json.loads((run / "summary.json").read_text())
     assert record["stages"]["pick-cube"] == summary["tasks"]["pick-cube"]["stages"]
+    assert record["failures"]["pick-cube"] == summary["tasks"]["pick-cube"]["failure_rate"] in (0.0, 0.5, 1.0)
     assert record["provenance"]["packages"]["mujoco"] == tree["provenance"]["packages"]["mujoco"]
     shares = summary["time_shares"]  # env stepping, acting, planning, updates
     assert set(shares) == {"env", "act", "plan", "update"} and abs(sum(shares.values()) - 1) < 0.01

@@ -53,7 +53,8 @@ def evaluate_agent(
     env: Any = None,
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes with the deterministic policy; optionally record the first as an MP4. Besides
-    success, return and score, ``stages`` gives the share of episodes that reached each of the task's stages."""
+    success, return and score, ``stages`` gives the share of episodes that reached each of the task's stages and
+    ``failure_rate`` the share that ended by the task's failure (an object off the table)."""
     own = env is None
     env = env or make_env(task, robot, obs_mode=obs_mode, **(env_kwargs or {}))
     frames: list[np.ndarray] | None = [] if video is not None else None
@@ -80,6 +81,7 @@ def evaluate_agent(
         "mean_length": float(np.mean(lengths)),
         "normalized_score": float(normalized_score(eid, mean_return)),
         "stages": stage_shares(env.task.stages, stats.stages),
+        "failure_rate": float(np.mean(stats.failures)),
     }
     if own:
         env.close()

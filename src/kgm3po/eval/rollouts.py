@@ -76,6 +76,8 @@ class EpisodeStats:
     lengths: list[int]
     stages: list[int]
     """The furthest ``stage_index`` each episode reached (``kgm3po.tasks.stages``)."""
+    failures: list[bool]
+    """Whether each episode ended by the task's failure (an object off the table), not by success or time."""
 
 
 def play(
@@ -91,7 +93,7 @@ def play(
     env after the reset and after every step; ``frames`` collects ``env.render()`` before every step of
     the first episode; ``bar`` (tqdm) shows the running success. A policy with a ``reset()`` method (a
     planner keeping its previous plan) is told of every new episode."""
-    stats = EpisodeStats([], [], [], [])
+    stats = EpisodeStats([], [], [], [], [])
     policy_reset = getattr(act, "reset", None)
     for k, seed in enumerate(seeds):
         obs, info = env.reset(seed=seed)
@@ -118,6 +120,7 @@ def play(
         stats.successes.append(bool(info.get("success", False)))
         stats.lengths.append(steps)
         stats.stages.append(furthest)
+        stats.failures.append(bool(info.get("privileged", {}).get("failure", 0.0)))
         if bar is not None:
             bar.update(1)
             bar.set_postfix(success=f"{np.mean(stats.successes):.2f}", refresh=False)

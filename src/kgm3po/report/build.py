@@ -320,7 +320,8 @@ def generalisation_table(runs: list[Run]) -> Table:
 
 def stage_table(runs: list[Run]) -> Table:
     """Per task and cell: the share of final-evaluation episodes that reached each of the task's stages, mean
-    over the seeds whose evaluation recorded stages."""
+    over the seeds whose evaluation recorded stages, and the share that ended by the task's failure (an object
+    off the table; "–" where no seed's evaluation recorded it)."""
     rows = []
     for (agent, obs, task, robot, noise), cell in sorted(_by_group(runs).items()):
         if task not in TASK_ORDER:
@@ -330,9 +331,18 @@ def stage_table(runs: list[Run]) -> Table:
             continue
         names = [s.name for s in task_class(task).stages]
         cells = " · ".join(f"{n} {np.mean([s.get(n, 0.0) for s in shares]):.2f}" for n in names)
+        failed = [f for r in cell if (f := (r.summary.get("failures") or {}).get(task)) is not None]
         rows.append([task, agent, obs if not noise or noise == "clean" else f"{obs} ({noise})", robot,
-                     str(len(shares)), cells])  # fmt: skip
-    header = ["task", "agent", "obs", "robot", "n", "episodes reaching each stage (final evaluation)"]
+                     str(len(shares)), cells, f"{np.mean(failed):.2f}" if failed else "–"])  # fmt: skip
+    header = [
+        "task",
+        "agent",
+        "obs",
+        "robot",
+        "n",
+        "episodes reaching each stage (final evaluation)",
+        "ended by failure",
+    ]
     return "Where runs get stuck: stages reached", header, rows
 
 

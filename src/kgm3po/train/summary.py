@@ -67,6 +67,7 @@ def run_record(run: Path, threshold: float = 600.0) -> dict[str, Any]:
         "time_shares": final.get("time_shares"),
         "tasks": per_task,
         "stages": {task: row.get("stages") for task, row in final.get("tasks", {}).items()},
+        "failures": {task: row.get("failure_rate") for task, row in final.get("tasks", {}).items()},
         "commit": code_version()["commit"],
         "machine": f"{platform.machine()}, {cores} cores, {platform.processor() or platform.system()}",
         "provenance": provenance(),

@@ -513,7 +513,8 @@ def _evaluate(agent, cfg: TrainConfig, log: RunLogger, step: int, episodes: int,
         )
         results[task] = res
         log.eval_row(step, res["mean_return"], res["success_rate"], res["normalized_score"], cfg.seed, task=task)
-        log.scalars(step, {"success": res["success_rate"], "normalized_score": res["normalized_score"]}, f"eval/{task}")
+        log.scalars(step, {"success": res["success_rate"], "normalized_score": res["normalized_score"],
+                           "failure": res["failure_rate"]}, f"eval/{task}")  # fmt: skip
         log.scalars(step, res["stages"], f"eval/{task}/stage")
     return results
 
