@@ -72,6 +72,23 @@ def id_counts(seg: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def id_counts_many(seg: np.ndarray) -> np.ndarray:
+    """``id_counts`` of several masks at once (row e: mask e), every row as wide as the widest: (E, top + 2)."""
+    top = -1
+    for e in range(seg.shape[0]):
+        for i in range(seg.shape[1]):
+            if seg[e, i] < -1:
+                raise ValueError("instance ids must be >= -1")
+            if seg[e, i] > top:
+                top = seg[e, i]
+    out = np.zeros((seg.shape[0], top + 2), np.int64)
+    for e in range(seg.shape[0]):
+        for i in range(seg.shape[1]):
+            out[e, seg[e, i] + 1] += 1
+    return out
+
+
+@njit(cache=True)
 def _gather_into(
     seg: np.ndarray,
     depth: np.ndarray,
@@ -306,3 +323,41 @@ def median_nn_runs(
         if f.shape[0] and s.shape[0]:
             med[o] = np.median(nn_distances(f, s)[0])
     return med, count
+
+
+@njit(cache=True)
+def _column_medians(x: np.ndarray) -> np.ndarray:
+    """``np.median(x, axis=0)`` of an (n, 3) array."""
+    out = np.empty(3)
+    for a in range(3):
+        out[a] = np.median(x[:, a].copy())
+    return out
+
+
+@njit(cache=True)
+def offset_candidates(
+    fresh: np.ndarray, stored: np.ndarray, iterations: int
+) -> tuple[np.ndarray, np.ndarray, float, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The two translations the moved test weighs (``PointFusion._offset``): a translation-only ICP of the fresh
+    points onto the stored cloud and the shift between their extents (x-y centres and tops), each with its
+    residual (median nearest-neighbour distance after the shift), and the bounds (stored lo / hi, fresh lo / hi)."""
+    icp = np.zeros(3)
+    for _ in range(iterations):
+        query = fresh - icp
+        nn = nn_distances(query, stored)[1]
+        icp = icp + _column_medians(query - stored[nn])
+    lo, hi = stored[0].copy(), stored[0].copy()
+    for j in range(1, stored.shape[0]):
+        for a in range(3):
+            lo[a], hi[a] = min(lo[a], stored[j, a]), max(hi[a], stored[j, a])
+    flo, fhi = fresh[0].copy(), fresh[0].copy()
+    for j in range(1, fresh.shape[0]):
+        for a in range(3):
+            flo[a], fhi[a] = min(flo[a], fresh[j, a]), max(fhi[a], fresh[j, a])
+    extents = np.empty(3)
+    for a in range(2):
+        extents[a] = 0.5 * (flo[a] + fhi[a] - lo[a] - hi[a])
+    extents[2] = fhi[2] - hi[2]
+    r_icp = np.median(nn_distances(fresh - icp, stored)[0])
+    r_extents = np.median(nn_distances(fresh - extents, stored)[0])
+    return icp, extents, r_icp, r_extents, lo, hi, flo, fhi

@@ -33,8 +33,9 @@ from kgm3po.knowledge.kernels import (
     gather_fresh,
     gather_fresh_many,
     id_counts,
+    id_counts_many,
     median_nn_runs,
-    nn_distances,
+    offset_candidates,
     see_through_many,
 )
 
@@ -315,22 +316,16 @@ class PointFusion:
             raise ValueError(f"track_many needs views of one size, got {sorted({v.depth.shape for v in views})}")
         cfg = fusions[0].cfg
         h, w = views[0].depth.shape
-        chosen = [f._select(v, i) for f, v, i in zip(fusions, views, ids, strict=True)]
-        width = max([len(want) for _, want, _, _ in chosen if want is not None], default=1)
-        flags = np.zeros((3, len(views), width), bool)  # want, thin, loose
-        for e, (_, want, thin, loose) in enumerate(chosen):
-            if want is not None:
-                flags[0, e, : len(want)], flags[1, e, : len(thin)] = want, thin
-            if loose is not None:
-                flags[2, e, : len(loose)] = loose
+        seg = np.stack([v.segmentation.ravel() for v in views])
+        counts = id_counts_many(seg)  # (envs, top + 2): pixels per instance id + 1
+        want, thin, loose = PointFusion._track_flags(fusions, counts, ids)
         depth = np.stack([v.depth.ravel() for v in views])
-        K = np.stack([v.K for v in views])
-        R = np.stack([v.pose[:3, :3] for v in views])
-        t = np.stack([v.pose[:3, 3] for v in views])
+        K = np.array([v.K for v in views])
+        pose = np.array([v.pose for v in views])
+        R, t = np.ascontiguousarray(pose[:, :3, :3]), np.ascontiguousarray(pose[:, :3, 3])
         fresh_at, owner, fresh, keys = gather_fresh_many(
-            np.stack([v.segmentation.ravel() for v in views]), depth, K, R, t, flags[0], flags[1], flags[2],
-            np.array([c[3] is not None for c in chosen]), w, h, cfg.edge_relative, cfg.max_depth, cfg.voxel,
-            cfg.slender_pixels, cfg.edge_planar,
+            seg, depth, K, R, t, want, thin, loose, loose.any(axis=1), w, h, cfg.edge_relative, cfg.max_depth,
+            cfg.voxel, cfg.slender_pixels, cfg.edge_planar,
         )  # fmt: skip
         tracked = [sorted(i for i in own if len(f.clouds.get(i, ()))) for f, own in zip(fusions, ids, strict=True)]
         packs = [f._pack(tr) for f, tr in zip(fusions, tracked, strict=True)]
@@ -340,27 +335,59 @@ class PointFusion:
         gone = see_through_many(
             stored, stored_at, depth, K, R, t, w, h, cfg.see_through_margin, cfg.edge_relative, cfg.max_depth
         )
-        runs = np.zeros((4, sum(len(tr) for tr in tracked)), np.int64)  # fresh lo / hi, stored lo / hi
-        at = 0
-        for e, (tr, (_, starts)) in enumerate(zip(tracked, packs, strict=True)):
-            ids_e = np.array(tr, np.int64)
-            mine = owner[fresh_at[e] : fresh_at[e + 1]]
-            runs[0, at : at + len(tr)] = fresh_at[e] + np.searchsorted(mine, ids_e, "left")
-            runs[1, at : at + len(tr)] = fresh_at[e] + np.searchsorted(mine, ids_e, "right")
-            runs[2, at : at + len(tr)] = stored_at[e] + starts[:-1]
-            runs[3, at : at + len(tr)] = stored_at[e] + starts[1:]
-            at += len(tr)
-        d0, n_fresh = median_nn_runs(fresh, runs[0], runs[1], stored, runs[2], runs[3])
-        out, at = [], 0
-        for e, (fusion, tr) in enumerate(zip(fusions, tracked, strict=True)):
-            found = Fused(chosen[e][0])
-            for i in tr:
-                lo, hi, slo, shi = runs[:, at]
-                fusion._decide(i, fresh[lo:hi], keys[lo:hi], float(d0[at]), int(n_fresh[at]), gone[slo:shi],
-                               i in carried[e], found)  # fmt: skip
-                at += 1
-            out.append(found)
+        # one run per tracked (env, id): its fresh points (owners are sorted within each env's block) and its
+        # stored points, found for all envs at once through (env << 32 | id) keys
+        run_env = np.repeat(np.arange(len(views)), [len(tr) for tr in tracked])
+        run_id = np.array([i for tr in tracked for i in tr], np.int64)
+        point_key = (np.repeat(np.arange(len(views)), np.diff(fresh_at)) << 32) | owner
+        run_key = (run_env << 32) | run_id
+        lo, hi = np.searchsorted(point_key, run_key, "left"), np.searchsorted(point_key, run_key, "right")
+        slo = np.concatenate([stored_at[e] + starts[:-1] for e, (_, starts) in enumerate(packs)])
+        shi = np.concatenate([stored_at[e] + starts[1:] for e, (_, starts) in enumerate(packs)])
+        d0, n_fresh = median_nn_runs(fresh, lo, hi, stored, slo, shi)
+        seen_through = np.zeros(len(gone) + 1, np.int64)
+        np.cumsum(gone, out=seen_through[1:])
+        n_gone = seen_through[shi] - seen_through[slo]
+        # a run decides (``_decide``) when it may have moved or was seen through; the rest at most lie where
+        # they are stored (no longer stale when seen again)
+        again = n_fresh >= cfg.min_points
+        decide = (again & (d0 > cfg.track_gate)) | (n_gone >= cfg.min_points)
+        out = [Fused({i - 1: c for i, c in enumerate(row) if c and i > 0}) for row in counts.tolist()]
+        for k in np.flatnonzero(decide | again).tolist():
+            e, i = int(run_env[k]), int(run_id[k])
+            if not decide[k]:
+                fusions[e].clouds[i].stale = False
+                continue
+            a, b, sa, sb = lo[k], hi[k], slo[k], shi[k]
+            fusions[e]._decide(i, fresh[a:b], keys[a:b], float(d0[k]), int(n_fresh[k]), gone[sa:sb],
+                               i in carried[e], out[e])  # fmt: skip
         return out
+
+    @staticmethod
+    def _track_flags(
+        fusions: list[PointFusion], counts: np.ndarray, ids: list[set[int]]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``_select``'s flags for tracking, of several envs at once from their pixel counts (row e: env e, indexed
+        by id + 1): ``want``, ``thin`` and ``loose`` as (envs, top + 2) arrays (a row of ``loose`` without any
+        flag set: that env has none)."""
+        cfg = fusions[0].cfg
+        pixels = counts[:, 1:]
+        member, small = [], []  # (env, id) tracked and not ignored; those of them whose cloud is small
+        for e, (fusion, own) in enumerate(zip(fusions, ids, strict=True)):
+            for i in own:
+                if i < pixels.shape[1] and i not in fusion.ignore:
+                    member.append((e, i))
+                    if len(fusion.clouds.get(i, ())) < cfg.slender_points:
+                        small.append((e, i))
+        flags = np.zeros((3, *counts.shape), bool)
+        if member:
+            e, i = np.array(member).T
+            flags[0, e, i + 1] = pixels[e, i] >= cfg.min_pixels
+            flags[1, e, i + 1] = flags[0, e, i + 1] & (pixels[e, i] > cfg.max_pixels)
+        if small:
+            e, i = np.array(small).T
+            flags[2, e, i + 1] = flags[0, e, i + 1]
+        return flags[0], flags[1], flags[2]
 
     def _decide(
         self,
@@ -410,14 +437,8 @@ class PointFusion:
         """
         cfg = self.cfg
         stored = self.clouds[i].points
-        icp = np.zeros(3)
-        for _ in range(cfg.icp_iterations):
-            _, nn = nn_distances(fresh - icp, stored)
-            icp = icp + np.median(fresh - icp - stored[nn], axis=0)
-        lo, hi = stored.min(axis=0), stored.max(axis=0)
-        flo, fhi = fresh.min(axis=0), fresh.max(axis=0)
-        extents = np.r_[0.5 * (flo[:2] + fhi[:2] - lo[:2] - hi[:2]), fhi[2] - hi[2]]
-        residual = [float(np.median(nn_distances(fresh - c, stored)[0])) for c in (icp, extents)]
+        icp, extents, r_icp, r_extents, lo, hi, flo, fhi = offset_candidates(fresh, stored, cfg.icp_iterations)
+        residual = [float(r_icp), float(r_extents)]
         if np.all((hi[:2] - lo[:2]) - (fhi[:2] - flo[:2]) > cfg.extents_slack):
             residual[1] = np.inf  # a patch of a face aligns anywhere along it: no extents shift
         best = int(np.argmin(residual))

@@ -53,6 +53,8 @@ class GraphSource(ABC):
         self.affordances: dict[str, frozenset[str]] = {}
         self._intrinsics: dict[tuple[int, int, int], tuple[float, np.ndarray]] = {}
         """(camera, width, height) -> (field of view, K); the field of view is randomised per episode."""
+        self._camera_ids: dict[str, int] = {}
+        """Camera name -> id (a named lookup costs several microseconds, and every step asks)."""
 
     def bind_objects(self, objects: dict[str, Any]) -> None:
         """The task's objects for this episode (labels, affordances)."""
@@ -83,7 +85,9 @@ class GraphSource(ABC):
     def view(self, camera: str, frame: Frame | None = None) -> View:
         """A fusion view of ``camera`` (rendered now unless ``frame`` is given), depth noise applied."""
         sim = self.world.sim
-        cam = sim.model.camera(camera).id
+        cam = self._camera_ids.get(camera)
+        if cam is None:
+            cam = self._camera_ids[camera] = sim.model.camera(camera).id
         if frame is None:
             frame = sim.render(cam, rgb=False, depth=True, segmentation="objects")
             frame.depth = self.world.observe("depth", frame.depth)
@@ -152,7 +156,7 @@ class PerceptionSource(GraphSource):
         ctl = sim.controller
         opening, previous = sim.gripper_opening(), self.opening
         self.opening = opening
-        closure = float(np.mean((sim.data.ctrl[ctl.grip_act] - ctl.grip_open) / (ctl.grip_closed - ctl.grip_open)))
+        closure = _closure(sim.data.ctrl, ctl.grip_act, ctl.grip_open, ctl.grip_closed)
         if opening - (1.0 - closure) < cfg.hold_blocked:
             return None
         if abs(opening - previous) > cfg.hold_settled and self.held is None:
@@ -234,6 +238,17 @@ class PerceptionSource(GraphSource):
                     self.fitted[name] = cloud.box()
             self._complete()
         self._visibility(fused.pixels, step)
+
+
+def _closure(ctrl: np.ndarray, act: np.ndarray, open_: np.ndarray, closed: np.ndarray) -> float:
+    """The commanded closure (0 open, 1 closed), averaged over the gripper's actuators: the value of
+    ``np.mean((ctrl[act] - open_) / (closed - open_))`` in plain floats (this runs every step; the numpy form cost
+    ~10 us on one or two actuators)."""
+    total = 0.0
+    for k in range(len(act)):
+        x = (float(ctrl[act[k]]) - float(open_[k])) / (float(closed[k]) - float(open_[k]))
+        total = x if k == 0 else total + x
+    return total / len(act)
 
 
 def _shifted(box: Box, offset: np.ndarray) -> Box:

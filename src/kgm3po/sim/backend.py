@@ -31,6 +31,7 @@ class MujocoBackend:
         self.arm_qadr = self.controller.qadr
         self.arm_dadr = self.controller.dadr
         self.grip_qadr = np.array([m.joint(n).qposadr[0] for n in robot.gripper_joints])
+        self._grip_qadr = [int(a) for a in self.grip_qadr]
         self._renderers: dict[tuple[int, int, str], Renderer] = {}
         self._robot_geom = np.zeros(m.ngeom, bool)
         self._robot_geom[scene.robot_geoms] = True
@@ -79,7 +80,11 @@ class MujocoBackend:
         """1 fully open ... 0 fully closed."""
         robot = self.scene.robot
         # plain float arithmetic: np.mean / np.clip on a scalar cost ~10 us, and this runs several times a step
-        q = float(self.data.qpos[self.grip_qadr].sum()) / len(self.grip_qadr)
+        qpos, (first, *rest) = self.data.qpos, self._grip_qadr
+        q = float(qpos[first])
+        for a in rest:  # summed in numpy's order: first + the rest
+            q += float(qpos[a])
+        q /= len(self._grip_qadr)
         x = (q - robot.gripper_closed_qpos) / (robot.gripper_open_qpos - robot.gripper_closed_qpos)
         return min(max(x, 0.0), 1.0)
 
