@@ -3,12 +3,14 @@
     python benchmarks/bench_grid_cost.py                # the table, and the throughputs the dry run uses
     python benchmarks/bench_grid_cost.py --json FILE    # also written as JSON
 
-Every committed ``cpu``-budget run of M3PO and KG-M3PO ran as one of two runs side by side on a 2-core
-machine, so each held one core: its core-hours are its elapsed time × 1. Runs that recorded their elapsed
-time and CPU time (``kgm3po.train.cost``) are read from it; older ones from their training wall-clock times
-the evaluation overhead the grid's log measured. Resumed runs without a cost over every segment are left
-out. ``kgm3po.reproduce.grid.SPS_SIDE_BY_SIDE`` holds the median env-steps/s printed here; BENCHMARKS.md
-"Reproduction grid" reads the table.
+A run's core-hours are the CPU time it measured (``kgm3po.train.cost``: the trainer and every process below
+it), wherever it recorded one; older runs, all of which ran as one of two side by side on a 2-core machine
+and so held one core, count their elapsed time × 1 (their training wall-clock times the evaluation overhead
+the grid's log measured, where even that is missing). A run counts as *alone* when its CPU time exceeds
+``ALONE_CPU_SHARE`` × its elapsed time: one run on two cores uses more than one, two side by side about one
+each. Resumed runs without a cost over every segment are left out. ``SPS_SIDE_BY_SIDE`` in
+``kgm3po.reproduce.grid`` holds the median env-steps/s printed here, of the side-by-side runs of a cell where
+it has any (an alone run steps faster); BENCHMARKS.md "Reproduction grid" reads the table.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ from kgm3po.reproduce.grid import EVAL_OVERHEAD
 
 RESULTS = Path(__file__).parent / "results" / "reproduce"
 AGENTS = ("m3po", "kg-m3po")
+ALONE_CPU_SHARE = 1.2
+"""CPU time above this multiple of the elapsed time: the run had the machine's two cores to itself."""
 
 
 def runs() -> list[dict]:
@@ -39,11 +43,13 @@ def runs() -> list[dict]:
         if s["resumed_from"] and not spent_known:
             continue
         elapsed = s["elapsed_s"] if spent_known else s["wall_s"] * EVAL_OVERHEAD
+        cpu_h = s.get("cpu_hours")
+        alone = None if cpu_h is None else cpu_h * 3600 > ALONE_CPU_SHARE * elapsed
         out.append({
             "run": f"{f.parent.parent.name}/{f.parent.name}", "agent": s["agent"], "task": s["task"],
             "seed": s["seed"], "commit": s.get("commit"), "elapsed_h": round(elapsed / 3600, 2),
-            "core_hours": round(elapsed / 3600, 2), "cpu_hours": s.get("cpu_hours"),
-            "steps_per_s": s["steps_per_s"],
+            "core_hours": round(cpu_h if cpu_h is not None else elapsed / 3600, 2), "cpu_hours": cpu_h,
+            "alone": alone, "steps_per_s": s["steps_per_s"],
         })  # fmt: skip
     return out
 
@@ -56,18 +62,26 @@ def main() -> None:
     cells: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for r in rows:
         cells[(r["task"], r["agent"])].append(r)
-    print("| task | agent | n | core-hours per run (each) | mean | env-steps/s (median) |")
+    print("| task | agent | n | core-hours per run (each; a: alone) | mean | env-steps/s (median) |")
     print("|---|---|---|---|---|---|")
     table = []
     for (task, agent), cell in sorted(cells.items()):
         hours = [r["core_hours"] for r in cell]
-        sps = statistics.median(r["steps_per_s"] for r in cell)
-        table.append({"task": task, "agent": agent, "n": len(cell), "core_hours": hours, "sps_median": sps})
-        each = ", ".join(f"{h:.2f}" for h in hours)
-        print(f"| {task} | {agent} | {len(cell)} | {each} | {statistics.mean(hours):.2f} | {sps:.0f} |")
+        paired = [r for r in cell if not r["alone"]] or cell
+        sps = statistics.median(r["steps_per_s"] for r in paired)
+        table.append({
+            "task": task, "agent": agent, "n": len(cell), "core_hours": hours, "sps_median": sps,
+            "sps_from_alone_runs": paired is cell and any(r["alone"] for r in cell),
+        })  # fmt: skip
+        each = ", ".join(f"{r['core_hours']:.2f}" + (" a" if r["alone"] else "") for r in cell)
+        note = " (alone)" if table[-1]["sps_from_alone_runs"] else ""
+        print(f"| {task} | {agent} | {len(cell)} | {each} | {statistics.mean(hours):.2f} | {sps:.0f}{note} |")
     print("\nSPS_SIDE_BY_SIDE = {")
     for t in table:
-        print(f'    ("{t["agent"]}", "{t["task"]}"): {t["sps_median"]:.1f},')
+        if t["sps_from_alone_runs"]:  # an alone run's speed is not a side-by-side one's
+            print(f'    # ("{t["agent"]}", "{t["task"]}"): alone runs only, keep the side-by-side figure')
+        else:
+            print(f'    ("{t["agent"]}", "{t["task"]}"): {t["sps_median"]:.1f},')
     print("}")
     if args.json:
         command = "python benchmarks/bench_grid_cost.py" + (f" --json {args.json}" if args.json else "")
