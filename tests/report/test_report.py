@@ -93,16 +93,22 @@ def test_each_controls_switch_is_found_by_the_controls_table(control):
 
 
 def test_cost_rows_leave_resumed_runs_out_and_show_measured_cpu_hours():
-    def run(seed: int, wall: float, resumed: list[int], cpu: float | None) -> Run:
+    def run(seed: int, wall: float, resumed: list[int], cpu: float | None, **more) -> Run:
         summary = {"wall_s": wall, "core_hours": wall * 2 / 3600, "steps_per_s": 500_000 / wall,
-                   "resumed_from": resumed, "cpu_hours": cpu}  # fmt: skip
+                   "resumed_from": resumed, "cpu_hours": cpu, **more}  # fmt: skip
         return Run(Path(f"r{seed}"), "m3po", "camera", "pick-cube", "franka", seed, "", [], summary)
 
-    runs = [run(0, 3600.0, [], None), run(1, 7200.0, [], 1.5), run(2, 100.0, [250_000], 2.5)]
+    runs = [
+        run(0, 3600.0, [], None),
+        run(1, 7200.0, [], 1.5, elapsed_s=7400.0, shared=True),
+        run(2, 100.0, [250_000], 2.5, elapsed_s=5400.0),  # 2.5 CPU-h in 1.5 h: it had both cores
+    ]
     _, header, rows = cost_table(runs)
     row = dict(zip(header, rows[0], strict=True))
     assert row["n"] == "2" and row["wall s"] == "5400" and row["left out"] == "1 resumed"
     assert row["CPU-h"] == "2.00 (n=2)"  # measured over every segment, so a resumed run counts here
+    assert row["elapsed h"] == "1.78 (n=2)"
+    assert row["ran"] == "1 alone, 1 not recorded, 1 shared"
 
 
 def test_a_run_of_a_task_revised_since_is_kept_out_of_the_main_table(tmp_path: Path):

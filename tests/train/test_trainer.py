@@ -128,6 +128,7 @@ def test_resume_after_sigkill_and_corrupted_checkpoint(tmp_path: Path, cli):
     assert spent["cpu_s"] > before["cpu_s"] > 0 and spent["elapsed_s"] > spent["wall_s"]
     record = json.loads((run / "summary.json").read_text())
     assert record["cpu_hours"] == round(spent["cpu_s"] / 3600, 3) and record["resumed_from"] == [saved[-1]]
+    assert spent["others_cpu_s"] >= before["others_cpu_s"] >= 0 and record["shared"] in (True, False)
     assert json.loads((run / "config.json").read_text())["steps"] == end
     # a corrupted newest checkpoint gives one clear line naming the file
     newest = sorted(ckpts.glob("ckpt_*.pt"))[-1]

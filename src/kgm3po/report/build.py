@@ -19,7 +19,7 @@ import csv
 import html
 import io
 import json
-from collections import defaultdict
+from collections import Counter, defaultdict
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -378,32 +378,52 @@ def provenance_line(runs: list[Run]) -> str:
             f"{values(lambda s: s.get('machine'))}.")  # fmt: skip
 
 
+ALONE_CPU_SHARE = 1.2
+"""A run without a recorded ``shared`` ran alone when its CPU time exceeds this multiple of its elapsed time (one
+run uses more than a core of a 2-core machine; two side by side about one each)."""
+
+
+def company(summary: dict) -> str | None:
+    """Whether a run had the machine to itself: ``"shared"`` / ``"alone"`` as recorded (``summary.json``
+    ``shared``), else ``"alone"`` where its CPU time says so, else None (not known)."""
+    if summary.get("shared") is not None:
+        return "shared" if summary["shared"] else "alone"
+    cpu, elapsed = summary.get("cpu_hours"), summary.get("elapsed_s")
+    if cpu is not None and elapsed and cpu * 3600 > ALONE_CPU_SHARE * elapsed:
+        return "alone"
+    return None
+
+
 def cost_table(runs: list[Run]) -> Table:
-    """Per cell, the mean training wall-clock, core-hours (that wall-clock × the machine's cores: a machine
-    shared by two runs counts twice), measured CPU-hours (``train.cost``) and env-steps/s of the runs that
-    were not resumed (a resumed run's wall-clock is its last segment's); ``n`` counts them, and the runs left
-    out for resuming are named in the last column."""
+    """Per cell: the mean training wall-clock of the runs that were not resumed (a resumed run's is its last
+    segment's; they are named in the last column), the mean elapsed time and measured CPU-hours over every
+    segment (``train.cost``) of the runs that recorded them, env-steps/s, and which runs shared the machine
+    (``company``)."""
     rows, sps = [], defaultdict(list)
     for (agent, obs, task, robot, _), group in sorted(_by_group(runs).items()):
         cell = [r for r in group if not r.summary.get("resumed_from")]
         resumed = len(group) - len(cell)
         wall = [float(r.summary.get("wall_s") or 0) for r in cell]
-        hours = [float(r.summary.get("core_hours") or 0) for r in cell]
+        elapsed = [float(r.summary["elapsed_s"]) / 3600 for r in group if r.summary.get("elapsed_s") is not None]
         cpu = [float(r.summary["cpu_hours"]) for r in group if r.summary.get("cpu_hours") is not None]
         rate = [float(r.summary["steps_per_s"]) for r in cell if r.summary.get("steps_per_s")]
         sps[(agent, obs)] += rate
+        ran = Counter(company(r.summary) or "not recorded" for r in group)
         rows.append([agent, obs, task, robot, str(len(cell)), f"{np.mean(wall):.0f}" if cell else "n/a",
-                     f"{np.mean(hours):.2f}" if cell else "n/a", f"{np.mean(cpu):.2f} (n={len(cpu)})" if cpu else "n/a",
-                     f"{np.mean(rate):.0f}" if rate else "n/a", f"{resumed} resumed" if resumed else ""])  # fmt: skip
+                     f"{np.mean(elapsed):.2f} (n={len(elapsed)})" if elapsed else "n/a",
+                     f"{np.mean(cpu):.2f} (n={len(cpu)})" if cpu else "n/a", f"{np.mean(rate):.0f}" if rate else "n/a",
+                     ", ".join(f"{n} {k}" for k, n in sorted(ran.items())),
+                     f"{resumed} resumed" if resumed else ""])  # fmt: skip
     for agent in BASELINES:
         cam, kg = sps.get((agent, "camera")), sps.get((agent, "camera+kg"))
         if cam and kg:
-            rows.append([agent, "kg / camera", "", "", "", "", "", "", f"{np.mean(cam) / np.mean(kg):.2f}× slower", ""])
+            slower = f"{np.mean(cam) / np.mean(kg):.2f}× slower"
+            rows.append([agent, "kg / camera", "", "", "", "", "", "", slower, "", ""])
     cam, kg = sps.get(("m3po", "camera")), sps.get(("kg-m3po", "camera+kg"))
     if cam and kg:
-        rows.append(["kg-m3po / m3po", "", "", "", "", "", "", "", f"{np.mean(cam) / np.mean(kg):.2f}× slower", ""])
-    header = ["agent", "obs", "task", "robot", "n", "wall s", "core-h", "CPU-h", "env-steps/s", "left out"]
-    return "Cost per run (training wall-clock, core-hours, measured CPU-hours, throughput)", header, rows
+        rows.append(["kg-m3po / m3po", "", "", "", "", "", "", "", f"{np.mean(cam) / np.mean(kg):.2f}× slower", "", ""])
+    header = ["agent", "obs", "task", "robot", "n", "wall s", "elapsed h", "CPU-h", "env-steps/s", "ran", "left out"]
+    return "Cost per run (training wall-clock, elapsed and measured CPU time, throughput, company)", header, rows
 
 
 # ---------------------------------------------------------------- curves

@@ -3,6 +3,8 @@
 CPU time is measured, not inferred from wall-clock × cores: two runs side by side on one machine each pay
 for what they used. It counts the trainer and every process below it (env workers, a local Ray instance and
 its actors), with what those already reaped, so a worker that ended before the measurement still counts.
+What the rest of the machine used meanwhile (its busy CPU time less the run's) says whether the run had the
+machine to itself or shared it, e.g. with a second run side by side.
 The totals travel in each checkpoint; a run resumed from a checkpoint that carried none has no totals
 (``None``), rather than a total that silently covers its last segment only.
 """
@@ -14,9 +16,10 @@ from dataclasses import dataclass, field
 
 import psutil
 
-COST_KEYS = ("wall_s", "elapsed_s", "cpu_s")
+COST_KEYS = ("wall_s", "elapsed_s", "cpu_s", "others_cpu_s")
 """``wall_s``: training (collect + update) seconds; ``elapsed_s``: everything, evaluations included;
-``cpu_s``: CPU seconds of the whole process tree."""
+``cpu_s``: CPU seconds of the whole process tree; ``others_cpu_s``: CPU seconds the rest of the machine used
+meanwhile (absent from checkpoints written before it was measured: then ``None``)."""
 
 
 def tree_cpu_s() -> float:
@@ -32,6 +35,12 @@ def tree_cpu_s() -> float:
     return total
 
 
+def machine_cpu_s() -> float:
+    """Busy CPU seconds of the whole machine since boot (every core's time outside idle and I/O wait)."""
+    t = psutil.cpu_times()
+    return sum(getattr(t, k, 0.0) for k in ("user", "nice", "system", "irq", "softirq"))
+
+
 @dataclass
 class RunCost:
     """The cost of the segments before this one (``before``; ``None``: unknown) plus this segment's so far."""
@@ -41,14 +50,20 @@ class RunCost:
     """This segment's training seconds (the trainer adds them as it goes)."""
     _t0: float = field(default_factory=time.perf_counter)
     _cpu0: float = field(default_factory=tree_cpu_s)
+    _machine0: float = field(default_factory=machine_cpu_s)
 
     @classmethod
     def fresh(cls) -> RunCost:
         return cls(dict.fromkeys(COST_KEYS, 0.0))
 
-    def total(self) -> dict[str, float] | None:
+    def total(self) -> dict[str, float | None] | None:
         """Every segment's cost up to now, rounded to 0.01 s (``None`` where an earlier segment's is unknown)."""
         if self.before is None:
             return None
-        now = {"wall_s": self.busy_s, "elapsed_s": time.perf_counter() - self._t0, "cpu_s": tree_cpu_s() - self._cpu0}
-        return {k: round(float(self.before.get(k, 0.0)) + now[k], 2) for k in COST_KEYS}
+        cpu = tree_cpu_s() - self._cpu0
+        others = max(machine_cpu_s() - self._machine0 - cpu, 0.0)
+        now = {"wall_s": self.busy_s, "elapsed_s": time.perf_counter() - self._t0, "cpu_s": cpu, "others_cpu_s": others}
+        out: dict[str, float | None] = {k: round(float(self.before.get(k, 0.0)) + now[k], 2) for k in COST_KEYS}
+        if "others_cpu_s" not in self.before:  # an earlier segment's was not measured
+            out["others_cpu_s"] = None
+        return out  # type: ignore[return-value]

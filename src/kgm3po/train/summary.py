@@ -34,11 +34,17 @@ def run_summary(run: Path, threshold: float = 600.0) -> dict[str, dict[str, floa
     return out
 
 
+SHARED_CORES = 0.5
+"""Average cores the rest of the machine used during a run from which the run counts as ``shared``."""
+
+
 def run_record(run: Path, threshold: float = 600.0) -> dict[str, Any]:
     """``summary.json`` of a finished run: ``run_summary`` per task plus its mean over tasks, the final
     success, wall-clock, env-steps/s and the shares of env stepping, acting, planning and updates (the last
     segment's), ``core_hours`` (that wall-clock × the machine's cores: what it held, alone), ``cpu_hours``
-    (measured over every segment, ``train.cost``), the code's commit and the machine."""
+    (measured over every segment, ``train.cost``), ``others_cpu_hours`` (what the rest of the machine used
+    meanwhile) and ``shared`` (it used ``SHARED_CORES`` or more on average: the run had company, e.g. a second
+    run side by side; ``None``: not measured), the code's commit and the machine."""
     cfg = load_config(run)
     per_task = run_summary(run, threshold)
     final = read_json(Path(run) / "eval.json") if (Path(run) / "eval.json").is_file() else {}
@@ -46,6 +52,7 @@ def run_record(run: Path, threshold: float = 600.0) -> dict[str, Any]:
     reached = [t[key] for t in per_task.values() if t[key] is not None]
     wall = float(final.get("wall_s", 0.0))
     spent = final.get("spent")
+    others = spent.get("others_cpu_s") if spent else None
     cores = os.cpu_count() or 1
     return {
         "agent": cfg["agent"],
@@ -62,6 +69,8 @@ def run_record(run: Path, threshold: float = 600.0) -> dict[str, Any]:
         "core_hours": round(wall * cores / 3600, 3),
         "cpu_hours": round(spent["cpu_s"] / 3600, 3) if spent else None,
         "elapsed_s": spent["elapsed_s"] if spent else None,
+        "others_cpu_hours": round(others / 3600, 3) if others is not None else None,
+        "shared": others / spent["elapsed_s"] >= SHARED_CORES if others is not None and spent["elapsed_s"] else None,
         "resumed_from": final.get("resumed_from", []),
         "steps_per_s": final.get("steps_per_s"),
         "time_shares": final.get("time_shares"),
