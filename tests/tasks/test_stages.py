@@ -66,6 +66,27 @@ def test_cleared_starts_hand_over_past_the_cover_and_refuse_a_task_without_one()
         make_env("pick-cube", "franka", obs_mode="state", curriculum="cleared-starts").set_progress(0)
 
 
+def test_spread_starts_begin_inside_the_stage_past_the_expert_letting_go_of_the_cover():
+    """``cleared`` starts begin with the expert holding the lifted cover; spread through the stage, some begin
+    after it let go."""
+    cleared = 2  # stage index: at_cover, then cleared
+
+    def starts(preset: str) -> list[tuple[int, bool]]:
+        env = make_env("shell-pick", "franka", obs_mode="state", curriculum=preset)
+        env.set_progress(0)
+        env.expert_starts.share = 1.0
+        out = []
+        for seed in range(12):
+            q = env.reset(seed=seed)[1]["privileged"]
+            out.append((int(q["stage"]), bool(q["cover_grasped"])))
+        return out
+
+    first, spread = starts("cleared-starts"), starts("cleared-spread-starts")
+    assert all(held for stage, held in first if stage == cleared), first
+    assert any(not held for stage, held in spread if stage == cleared), spread
+    assert sum(stage >= cleared for stage, _ in spread) >= 8, spread  # the rest: the expert failed, own reset
+
+
 def test_without_expert_starts_resets_are_unchanged():
     plain, curriculum = (
         make_env("pick-place", "franka", obs_mode="state", curriculum=c) for c in ("none", "expert-starts")

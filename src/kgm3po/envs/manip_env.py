@@ -171,20 +171,26 @@ class ManipulationEnv(gym.Env):
 
     def _expert_start(self) -> bool:
         """Play the scripted expert from the reset until it first reaches a stage drawn uniformly among all but
-        the last, from ``expert_starts.first_stage`` on where set (physics only: no rendering, no randomisation
-        events); False if it failed, succeeded or ran out of steps first. The episode then starts there with its
-        full horizon."""
+        the last, from ``expert_starts.first_stage`` on where set, and, when it drew that first stage, on for a
+        drawn number of steps up to ``expert_starts.within_stage`` while it stays there (physics only: no
+        rendering, no randomisation events); False if it failed, succeeded or ran out of steps first. The
+        episode then starts there with its full horizon."""
         stages = self.task.stages
         first = self.expert_starts.first_stage
         low = 1 if first is None else 1 + [s.name for s in stages].index(first)
         goal = int(self.np_random.integers(low, len(stages)))
+        within = self.expert_starts.within_stage
+        further = int(self.np_random.integers(0, within + 1)) if within and goal == low else 0  # into the stage
         expert = self.task.expert()
         for _ in range(self.expert_starts.max_steps_factor * self.horizon):
             q = self.task.evaluate(self.sim)
             if q["failure"] or q["success"]:
                 return False
-            if stage_index(stages, q) >= goal:
+            reached = stage_index(stages, q)
+            if reached > goal or (reached == goal and further == 0):
                 return True
+            if reached == goal:
+                further -= 1
             self.sim.step(np.clip(expert.act(self.sim, self.task), -1.0, 1.0))
         return False
 

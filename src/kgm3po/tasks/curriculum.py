@@ -15,7 +15,7 @@ import numpy as np
 
 from kgm3po.settings import unknown
 
-PRESETS = ("none", "default", "expert-starts", "cleared-starts")
+PRESETS = ("none", "default", "expert-starts", "cleared-starts", "cleared-spread-starts")
 
 
 def linear(step: int, start: float, end: float, steps: int, begin: int = 0) -> float:
@@ -34,6 +34,12 @@ class ExpertStarts:
     """The drawn stage is uniform from this one (by name) to all but the last; ``None``: from the first."""
     max_steps_factor: int = 2
     """The expert gets at most this many horizons to reach the drawn stage."""
+    within_stage: int = 0
+    """When the draw is the first stage of the range (``first_stage``): up to this many further expert steps
+    inside it, drawn uniformly (0: its first step), so that those starts spread through the stage (on the cover
+    tasks, past the expert letting go of the cover); an expert that leaves the stage sooner hands over at the
+    next stage's first step. Later stages start at their first step (the last ones are short: spread, they
+    would run into success)."""
 
 
 @dataclass
@@ -70,7 +76,7 @@ def reward_weight(t: CurriculumTargets, step: int, p: Mapping[str, Any]) -> floa
 def expert_start_share(t: CurriculumTargets, step: int, p: Mapping[str, Any]) -> float:
     """Move the share of resets that start from an expert's state along a linear schedule (``expert-starts``
     anneals it to 0, ``cleared-starts`` keeps it; evaluation always starts from the task's own resets), drawn
-    from stage ``first_stage`` on where given."""
+    from stage ``first_stage`` on where given, ``within_stage`` further steps into it at most."""
     first = p.get("first_stage")
     names = [s.name for s in t.task.stages]
     if first is not None and first not in names[:-1]:
@@ -79,6 +85,7 @@ def expert_start_share(t: CurriculumTargets, step: int, p: Mapping[str, Any]) ->
             f"(allowed: any but the last, {names[-1]!r})"
         )
     t.resets.first_stage = first
+    t.resets.within_stage = int(p.get("within_stage", 0))
     t.resets.share = linear(step, p["start"], p["end"], p["steps"], p.get("begin", 0))
     return t.resets.share
 
@@ -135,12 +142,28 @@ later (the ``cleared-starts`` preset, for the cover tasks: ``default`` plus this
 keep practising the uncovering from the task's own resets, which a half share early on crowded out."""
 
 
+CLEARED_SPREAD_STARTS = CurriculumTerm(
+    "expert_starts",
+    expert_start_share,
+    {"start": 0.2, "end": 0.2, "steps": 1, "first_stage": "cleared", "within_stage": 16},
+)
+"""``cleared-starts`` with the ``cleared`` starts spread up to 16 expert steps into that stage (the
+``cleared-spread-starts`` preset). ``cleared`` starts at its first step with the expert holding the lifted
+cover, a state the policy's own clearing (it pushes the cover off) never leaves; on shell-pick the expert
+spends 13–17 steps in that stage, the later half of them with the cover let go and the hand on its way to the
+cube."""
+
+
 def preset_terms(preset: str) -> list[CurriculumTerm]:
     if preset not in PRESETS:
         raise unknown("curriculum preset", preset, PRESETS, "presets")
     if preset == "none":
         return []
-    extra = {"expert-starts": [EXPERT_STARTS], "cleared-starts": [CLEARED_STARTS]}.get(preset, [])
+    extra = {
+        "expert-starts": [EXPERT_STARTS],
+        "cleared-starts": [CLEARED_STARTS],
+        "cleared-spread-starts": [CLEARED_SPREAD_STARTS],
+    }.get(preset, [])
     return default_terms() + extra
 
 
