@@ -6,9 +6,9 @@
 A run's core-hours are the CPU time it measured (``kgm3po.train.cost``: the trainer and every process below
 it), wherever it recorded one; older runs, all of which ran as one of two side by side on a 2-core machine
 and so held one core, count their elapsed time × 1 (their training wall-clock times the evaluation overhead
-the grid's log measured, where even that is missing). A run counts as *alone* when its CPU time exceeds
-``ALONE_CPU_SHARE`` × its elapsed time: one run on two cores uses more than one, two side by side about one
-each. Resumed runs without a cost over every segment are left out. ``SPS_SIDE_BY_SIDE`` in
+the grid's log measured, where even that is missing). A run counts as *alone* as the report's cost table
+has it (``kgm3po.report.build.company``: recorded, or its CPU time above ``ALONE_CPU_SHARE`` × its elapsed
+time). Resumed runs without a cost over every segment are left out. ``SPS_SIDE_BY_SIDE`` in
 ``kgm3po.reproduce.grid`` holds the median env-steps/s printed here, of the side-by-side runs of a cell where
 it has any (an alone run steps faster); BENCHMARKS.md "Reproduction grid" reads the table.
 """
@@ -22,12 +22,11 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from kgm3po.report.build import company
 from kgm3po.reproduce.grid import EVAL_OVERHEAD
 
 RESULTS = Path(__file__).parent / "results" / "reproduce"
 AGENTS = ("m3po", "kg-m3po")
-ALONE_CPU_SHARE = 1.2
-"""CPU time above this multiple of the elapsed time: the run had the machine's two cores to itself."""
 
 
 def runs() -> list[dict]:
@@ -44,7 +43,7 @@ def runs() -> list[dict]:
             continue
         elapsed = s["elapsed_s"] if spent_known else s["wall_s"] * EVAL_OVERHEAD
         cpu_h = s.get("cpu_hours")
-        alone = None if cpu_h is None else cpu_h * 3600 > ALONE_CPU_SHARE * elapsed
+        alone = company(s) == "alone"
         out.append({
             "run": f"{f.parent.parent.name}/{f.parent.name}", "agent": s["agent"], "task": s["task"],
             "seed": s["seed"], "commit": s.get("commit"), "elapsed_h": round(elapsed / 3600, 2),

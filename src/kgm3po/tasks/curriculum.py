@@ -143,9 +143,7 @@ keep practising the uncovering from the task's own resets, which a half share ea
 
 
 CLEARED_SPREAD_STARTS = CurriculumTerm(
-    "expert_starts",
-    expert_start_share,
-    {"start": 0.2, "end": 0.2, "steps": 1, "first_stage": "cleared", "within_stage": 16},
+    "expert_starts", expert_start_share, {**CLEARED_STARTS.params, "within_stage": 16}
 )
 """``cleared-starts`` with the ``cleared`` starts spread up to 16 expert steps into that stage (the
 ``cleared-spread-starts`` preset). ``cleared`` starts at its first step with the expert holding the lifted

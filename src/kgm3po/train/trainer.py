@@ -146,9 +146,9 @@ class TrainConfig:
     in over the first 200k / 300k env steps, shaping weight faded over 1M; ``expert-starts``: also half the
     resets at first, none from 300k, start at the scripted expert's state at a drawn stage;
     ``cleared-starts``: a fifth, all run long, at or past the cleared cover of the cover tasks;
-    ``cleared-spread-starts``: the same, each up to 16 expert steps into its stage; ``none``). It is a
-    function of the env-step count, so a resumed run continues it exactly. Evaluation envs always use the
-    final task."""
+    ``cleared-spread-starts``: the same, its ``cleared`` starts up to 16 expert steps into that stage;
+    ``none``). It is a function of the env-step count, so a resumed run continues it exactly. Evaluation envs
+    always use the final task."""
     video: bool = True
     """Record one final evaluation episode to eval.mp4."""
     update_threads: int = 0
