@@ -87,6 +87,20 @@ def test_spread_starts_begin_inside_the_stage_past_the_expert_letting_go_of_the_
     assert sum(stage >= cleared for stage, _ in spread) >= 8, spread  # the rest: the expert failed, own reset
 
 
+def test_carry_starts_begin_with_the_cube_held_lifted_or_over_the_bin():
+    env = make_env("pick-place", "franka", obs_mode="state", curriculum="carry-starts")
+    env.set_progress(400_000)  # kept all run long
+    assert env.expert_starts.share == pytest.approx(0.2) and env.expert_starts.first_stage == "lift"
+    env.expert_starts.share = 1.0
+    starts = []
+    for seed in range(10):
+        q = env.reset(seed=seed)[1]["privileged"]
+        starts.append((int(q["stage"]), bool(q["grasped"]), bool(q["above_bin"])))
+    lift, over_bin = 3, 4  # stages reached: reach, grasp, lift (, over_bin)
+    assert all(held for _, held, _ in starts) and {s for s, _, _ in starts} == {lift, over_bin}, starts
+    assert all(above for s, _, above in starts if s == over_bin), starts
+
+
 def test_without_expert_starts_resets_are_unchanged():
     plain, curriculum = (
         make_env("pick-place", "franka", obs_mode="state", curriculum=c) for c in ("none", "expert-starts")

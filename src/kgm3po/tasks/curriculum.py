@@ -15,7 +15,7 @@ import numpy as np
 
 from kgm3po.settings import unknown
 
-PRESETS = ("none", "default", "expert-starts", "cleared-starts", "cleared-spread-starts")
+PRESETS = ("none", "default", "expert-starts", "cleared-starts", "cleared-spread-starts", "carry-starts")
 
 
 def linear(step: int, start: float, end: float, steps: int, begin: int = 0) -> float:
@@ -152,6 +152,17 @@ spends 13–17 steps in that stage, the later half of them with the cover let go
 cube."""
 
 
+CARRY_STARTS = CurriculumTerm(
+    "expert_starts",
+    expert_start_share,
+    {"start": 0.2, "end": 0.2, "steps": 1, "first_stage": "lift"},
+)
+"""A fifth of the training resets, all run long, start where the expert first lifted the cube or first held it
+over the bin, about half each (the ``carry-starts`` preset, for the pick-and-place tasks: ``default`` plus this
+term). Their policies carry the cube over the bin from their own resets and seldom let go there: these starts
+practise the carry and the release from the states that own resets lead to."""
+
+
 def preset_terms(preset: str) -> list[CurriculumTerm]:
     if preset not in PRESETS:
         raise unknown("curriculum preset", preset, PRESETS, "presets")
@@ -161,6 +172,7 @@ def preset_terms(preset: str) -> list[CurriculumTerm]:
         "expert-starts": [EXPERT_STARTS],
         "cleared-starts": [CLEARED_STARTS],
         "cleared-spread-starts": [CLEARED_SPREAD_STARTS],
+        "carry-starts": [CARRY_STARTS],
     }.get(preset, [])
     return default_terms() + extra
 

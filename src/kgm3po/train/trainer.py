@@ -147,6 +147,7 @@ class TrainConfig:
     resets at first, none from 300k, start at the scripted expert's state at a drawn stage;
     ``cleared-starts``: a fifth, all run long, at or past the cleared cover of the cover tasks;
     ``cleared-spread-starts``: the same, its ``cleared`` starts up to 16 expert steps into that stage;
+    ``carry-starts``: a fifth, all run long, carrying the lifted cube or over the bin (pick-and-place tasks);
     ``none``). It is a function of the env-step count, so a resumed run continues it exactly. Evaluation envs
     always use the final task."""
     video: bool = True
