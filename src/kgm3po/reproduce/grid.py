@@ -63,7 +63,7 @@ SPS_SIDE_BY_SIDE = {
     ("kg-m3po", "po-pick-place"): 89.8,
     ("m3po", "po-pick-place"): 154.0,
     ("kg-m3po", "shell-pick"): 59.4,
-    ("m3po", "shell-pick"): 111.5,
+    ("m3po", "shell-pick"): 86.7,
 }
 """Measured training env-steps/s of the committed ``cpu``-budget runs, by (agent, task): the median over
 seeds of runs made two side by side on 2 cores, so each held one core
