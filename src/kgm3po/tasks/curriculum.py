@@ -152,11 +152,7 @@ spends 13–17 steps in that stage, the later half of them with the cover let go
 cube."""
 
 
-CARRY_STARTS = CurriculumTerm(
-    "expert_starts",
-    expert_start_share,
-    {"start": 0.2, "end": 0.2, "steps": 1, "first_stage": "lift"},
-)
+CARRY_STARTS = CurriculumTerm("expert_starts", expert_start_share, {**CLEARED_STARTS.params, "first_stage": "lift"})
 """A fifth of the training resets, all run long, start where the expert first lifted the cube or first held it
 over the bin, about half each (the ``carry-starts`` preset, for the pick-and-place tasks: ``default`` plus this
 term). Their policies carry the cube over the bin from their own resets and seldom let go there: these starts
