@@ -98,3 +98,29 @@ def test_milestones_pay_each_event_once_per_episode_and_take_nothing_back_at_a_r
         assert min(events) < 0.0 and sum(events) == pytest.approx(0.0)  # given at the grasp, taken at the release
     assert solved >= 2
     assert RewardManager(default_terms({"grasped": 1.0})).terms["milestones"].weight == 0.0  # off in the task
+
+
+def test_release_is_off_in_the_task_and_pays_for_opening_only_where_the_cube_is_ready_to_let_go():
+    mgr = RewardManager(default_terms({}))
+    assert mgr.terms["release"].weight == 0.0
+    mgr.set_weight("release", 0.5)
+    ready = {**_ctx().cur, "release_ready": 1.0}
+
+    def paid(prev: dict, grip: float) -> float:
+        action = np.zeros(7)
+        action[-1] = grip
+        ctx = RewardContext(prev=prev, cur=_ctx().cur, action=action, q_prev=np.zeros(7), q_cur=np.zeros(7))
+        return mgr.compute(ctx)[1]["release"]
+
+    assert [paid(ready, g) for g in (1.0, 0.0, -1.0)] == pytest.approx([0.0, 0.25, 0.5])  # a slope to the release
+    assert paid(_ctx().cur, -1.0) == 0.0  # opening anywhere else earns nothing
+
+
+def test_the_cube_held_over_the_bin_is_ready_to_let_go():
+    env = make_env("pick-place", "franka", obs_mode="state")
+    env.expert_starts.share, env.expert_starts.first_stage = 1.0, "over_bin"
+    _, info = env.reset(seed=3)
+    assert info["privileged"]["over_bin"] == info["privileged"]["release_ready"] == 1.0
+    env.expert_starts.share = 0.0
+    _, info = env.reset(seed=3)
+    assert info["privileged"]["release_ready"] == 0.0

@@ -64,7 +64,8 @@ class BinMixin:
     def place_quantities(self, sim: MujocoBackend, q: dict[str, float]) -> dict[str, float]:
         """Add the place stage to a cube task's quantities ``q``: ``above_bin`` (the target's centre over the
         footprint, held or not), ``over_bin`` (held above the footprint),
-        ``in_bin`` (inside, below rim + tolerance, released), ``target_to_bin`` and its staged potential
+        ``in_bin`` (inside, below rim + tolerance, released), ``release_ready`` (= ``over_bin``: where the
+        ``release`` reward term pays for opening), ``target_to_bin`` and its staged potential
         ``place_potential`` (reach the cube, then bring it to the drop point)."""
         half, grasped = self.config.half, bool(q["grasped"])
         pos = self.target_pos(sim)
@@ -74,6 +75,7 @@ class BinMixin:
         q["above_bin"] = float(over)
         q["over_bin"] = float(over and grasped)
         q["in_bin"] = float(over and low and not grasped)
+        q["release_ready"] = q["over_bin"]
         q["target_to_bin"] = float(np.linalg.norm(pos - drop))
         q["place_potential"] = -q["tcp_to_target"] - (q["target_to_bin"] if grasped or q["in_bin"] else 0.4)
         return q

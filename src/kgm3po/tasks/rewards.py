@@ -2,7 +2,8 @@
 
     r = a_succ 1[success] + g_Phi (Phi(s') - Phi(s)) + beta . dpsi - l_a |a_arm|^2 - l_j |q' - q|^2
         - l_c 1[collision] - l_t   (+ w_p proximity(Phi(s')) + w_h 1[grasped(s')] + w_s staged(s')
-        + w_m beta . d(max psi so far) + w_f 1[failure(s')], weights 0 in the task, set for training)
+        + w_m beta . d(max psi so far) + w_f 1[failure(s')] + w_r 1[release_ready(s)] (1 - a_grip) / 2,
+        weights 0 in the task, set for training)
 
 Each term is a ``RewardTerm``; its function reads the quantities ``Task.evaluate()`` returned before and
 after the step (plus the action and joint positions). Signed weights live in config, so a task or a
@@ -16,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kgm3po.sim.controller import MOTION
+from kgm3po.sim.controller import GRIPPER, MOTION
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,19 @@ def staged(ctx: RewardContext, params: Mapping[str, float]) -> float:
     the task; a training run weights it with ``--reward-weight staged=W``, under the same bound as
     ``proximity``."""
     return float(ctx.cur.get("staged_potential", 0.0) / (ctx.cur.get("stages", 0.0) + 1.0))
+
+
+def release(ctx: RewardContext, params: Mapping[str, float]) -> float:
+    """``(1 - g) / 2`` for the gripper command ``g`` (-1 open ... +1 closed) given while the task's target was held
+    where it is to be let go (``release_ready`` before the step: over the bin), else 0.
+
+    Why: the command holds a 4 cm cube anywhere in about [0, 1] and lets go only below about -0.1, so a
+    Gaussian policy holding at +0.8 with std 0.3 samples a release about once in a thousand steps, and no
+    sample short of the threshold changes the outcome: the policy gets no gradient toward the release
+    (BENCHMARKS.md, "Lever 9"). This term slopes that flat stretch, the action-side counterpart of
+    ManiSkill's ungrasp reward. Weight 0 in the task; a training run weights it with ``--reward-weight
+    release=W``, within the same bound as the levels."""
+    return float(ctx.prev.get("release_ready", 0.0)) * (1.0 - float(ctx.action[GRIPPER])) * 0.5
 
 
 def events(ctx: RewardContext, params: Mapping[str, float]) -> float:
@@ -150,6 +164,7 @@ def default_terms(events_beta: Mapping[str, float], success_weight: float = 10.0
         RewardTerm("staged", staged, 0.0),
         RewardTerm("events", events, 1.0, dict(events_beta)),
         RewardTerm("milestones", milestones, 0.0, dict(events_beta)),
+        RewardTerm("release", release, 0.0),
         RewardTerm("action", action_l2, -0.01),
         RewardTerm("joint_motion", joint_motion_l2, -0.01),
         RewardTerm("collision", collision, -0.5),
