@@ -1,0 +1,150 @@
+"""Where pick-place stalls at the release: the gripper command that lets the cube go, and a run's command there.
+
+    python benchmarks/probe_release.py [RUN_DIR ...] --episodes 20 --json F.json
+
+From the scripted expert's first step over the bin (the ``carry-starts`` hand-over, ``--task`` pick-place or
+po-pick-place), every gripper command of a sweep is held for up to three steps with the arm still: which
+commands let go of the cube (``grasped`` falls) and which put it in the bin (success). For each M3PO or
+KG-M3PO run given, its deterministic policy plays the same hand-overs; at every step with the cube over the
+bin the probe records the gripper entry's Gaussian (mean, standard deviation) and the chance that a sampled
+command falls below the release threshold, the way training explores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from kgm3po.envs.registry import make_env
+from kgm3po.eval.agent import EVAL_SEED, AgentPolicy
+from kgm3po.eval.rollouts import Transition, play
+from kgm3po.train.trainer import load_run
+
+COMMANDS = (1.0, 0.6, 0.2, 0.1, 0.0, -0.1, -0.2, -0.4, -0.6, -1.0)
+"""The gripper commands swept (-1 open ... +1 closed)."""
+
+
+def handed_env(task: str, robot: str, obs_mode: str, **settings):
+    """An env whose every reset is the expert's first step over the bin."""
+    env = make_env(task, robot, obs_mode=obs_mode, **settings)
+    env.expert_starts.share, env.expert_starts.first_stage = 1.0, "over_bin"
+    return env
+
+
+def sweep(task: str, robot: str, episodes: int) -> dict:
+    """Per command: the share of hand-overs that let go within three steps, and the share that succeeded."""
+    env = handed_env(task, robot, "state")
+    out = {}
+    for c in COMMANDS:
+        let_go, ok = [], []
+        for ep in range(episodes):
+            env.reset(seed=EVAL_SEED + ep)
+            action = np.zeros(7)
+            action[-1] = c
+            released = succeeded = False
+            for _ in range(3):
+                _, _, terminated, truncated, info = env.step(action)
+                q = info["privileged"]
+                released |= q["grasped"] == 0.0
+                succeeded |= q["success"] > 0.0
+                if terminated or truncated:
+                    break
+            let_go.append(released)
+            ok.append(succeeded)
+        out[f"{c:+.1f}"] = {"let_go": float(np.mean(let_go)), "success": float(np.mean(ok))}
+    return out
+
+
+def threshold(swept: dict) -> float:
+    """Halfway between the lowest command that held in most hand-overs and the highest that let go in most."""
+    held = [float(c) for c, r in swept.items() if r["let_go"] < 0.5]
+    freed = [float(c) for c, r in swept.items() if r["let_go"] >= 0.5]
+    if not held or not freed:
+        raise SystemExit(f"no release threshold in the sweep: {swept}")
+    return (min(held) + max(freed)) / 2
+
+
+def policy_at_the_bin(run: Path, episodes: int, thr: float) -> dict:
+    """The run's gripper Gaussian at the steps its deterministic policy holds the cube over the bin."""
+    cfg, agent = load_run(run)
+    model = getattr(agent, "model", None)
+    if model is None or not hasattr(model, "policy"):
+        raise SystemExit(f"{run}: {cfg.agent} has no Gaussian policy head; this probe reads M3PO and KG-M3PO runs")
+    env = handed_env(cfg.task, cfg.robot, cfg.obs or "camera+kg", **cfg.env_settings)
+    heads: list[tuple[float, float]] = []
+    policy = model.policy
+
+    def recorded(z, e):
+        mean, log_std = policy(z, e)
+        std = log_std.exp().expand_as(mean)
+        heads.append((float(mean[0, -1]), float(std[0, -1])))
+        return mean, log_std
+
+    model.policy = recorded
+    over: list[bool] = []
+    episode_of: list[int] = []
+    released, succeeded = [], []
+
+    def on_step(_, t: Transition) -> None:
+        q = t.info["privileged"]
+        if t.action is None:
+            released.append(False)
+            succeeded.append(False)
+        else:
+            released[-1] |= q["grasped"] == 0.0 and q["above_bin"] > 0.0
+            succeeded[-1] |= q["success"] > 0.0
+        if not t.done:  # the policy is asked for an action in this state next
+            over.append(q["over_bin"] > 0.0)
+            episode_of.append(len(released) - 1)
+
+    torch.manual_seed(EVAL_SEED)
+    play(env, AgentPolicy(agent), [EVAL_SEED + ep for ep in range(episodes)], on_step=on_step)
+    model.policy = policy
+    if len(heads) != len(over):
+        raise SystemExit(f"{run}: {len(heads)} policy calls for {len(over)} states")
+    at_bin = [h for h, o in zip(heads, over, strict=True) if o]
+    means = np.array([m for m, _ in at_bin])
+    stds = np.array([s for _, s in at_bin])
+    p = np.array([0.5 * (1 + math.erf((thr - m) / (s * math.sqrt(2)))) for m, s in at_bin])
+    return {
+        "run": run.name,
+        "episodes": episodes,
+        "steps_over_bin": len(at_bin),
+        "gripper_mean_median": float(np.median(means)) if len(at_bin) else None,
+        "gripper_mean_min": float(means.min()) if len(at_bin) else None,
+        "gripper_std_median": float(np.median(stds)) if len(at_bin) else None,
+        "sampled_release_chance_per_step": float(p.mean()) if len(at_bin) else None,
+        "released_over_bin": float(np.mean(released)),
+        "success": float(np.mean(succeeded)),
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("runs", type=Path, nargs="*", help="M3PO or KG-M3PO runs (newest checkpoint, else policy.pt)")
+    p.add_argument("--task", default="pick-place", choices=("pick-place", "po-pick-place"))
+    p.add_argument("--robot", default="franka")
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--sweep-episodes", type=int, default=10)
+    p.add_argument("--json", type=Path, default=None)
+    args = p.parse_args()
+    swept = sweep(args.task, args.robot, args.sweep_episodes)
+    thr = threshold(swept)
+    for c, r in swept.items():
+        print(f"command {c}: let go {r['let_go']:.2f}  success {r['success']:.2f}")
+    print(f"release threshold {thr:+.2f}")
+    runs = [policy_at_the_bin(run, args.episodes, thr) for run in args.runs]
+    for r in runs:
+        print(json.dumps(r))
+    if args.json is not None:
+        out = {"task": args.task, "robot": args.robot, "sweep": swept, "threshold": thr, "runs": runs}
+        args.json.write_text(json.dumps(out, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
