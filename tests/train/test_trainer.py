@@ -322,5 +322,30 @@ def test_a_task_s_frozen_curriculum_reaches_the_grid_the_report_and_the_departur
         "curriculum"
     ]
     monkeypatch.setitem(frozen.FROZEN_BY_TASK, "shell-pick", {"shaping": "staged"})
-    with pytest.raises(ValueError, match="sets shaping; allowed: curriculum, agent_config"):
+    with pytest.raises(ValueError, match="sets shaping; allowed: curriculum, agent_config, reward_weights"):
         frozen.frozen_for("kg-m3po", "shell-pick")
+
+
+def test_a_task_s_frozen_reward_weight_reaches_the_grid_the_report_and_the_departures(monkeypatch):
+    """A training reward weight frozen for one task with its curriculum: the grid's runs of that task pass it as
+    ``--reward-weight`` and are named by it, the report counts that variant as the cell's, and a run of the task
+    without the weight departs from the frozen settings in ``reward_weights``."""
+    from kgm3po.report.build import frozen_variant
+    from kgm3po.reproduce.plans import grid
+    from kgm3po.train import frozen
+    from kgm3po.train.trainer import TrainConfig
+
+    cell = {"curriculum": "carry-starts", "reward_weights": {"release": 0.5}}
+    monkeypatch.setitem(frozen.FROZEN_BY_TASK, "pick-place", cell)
+    specs = {(r.agent, r.task): r for r in grid("single-task", "cpu", seeds=1)}
+    spec = specs[("kg-m3po", "pick-place")]
+    assert spec.name == "kg-m3po-camera-kg-pick-place-franka-carry-starts-release0.5-s0"
+    args = spec.train_args(Path("x"))
+    assert args[args.index("--reward-weight") + 1] == "release=0.5"
+    assert "--reward-weight" not in specs[("kg-m3po", "pick-cube")].train_args(Path("x"))
+    assert "--reward-weight" not in specs[("ppo", "pick-place")].train_args(Path("x"))
+    assert frozen_variant("kg-m3po", "pick-place") == "curriculum=carry-starts, reward.release=0.5"
+    kept = TrainConfig(task="pick-place", curriculum="carry-starts", reward_weights={"release": 0.5})
+    assert kept.settings_tree()["frozen"]["differs"] == []
+    without = TrainConfig(task="pick-place", curriculum="carry-starts").settings_tree()["frozen"]["differs"]
+    assert without == ["reward_weights"]

@@ -187,12 +187,17 @@ class RunSpec:
         return frozen_by_task(self.agent, self.task).get("curriculum")
 
     @property
+    def frozen_reward_weights(self) -> dict[str, float]:
+        """The training reward weights frozen for this run's task (``--reward-weight``; mostly none)."""
+        return frozen_by_task(self.agent, self.task).get("reward_weights", {})
+
+    @property
     def name(self) -> str:
         """What the run is; a task's frozen settings are part of it, so that a run made before they were frozen
         never stands for the cell (``kg-m3po-camera-kg-shell-pick-franka-cleared-starts-gamma0.95-s0``)."""
         noise = f"-noise-{self.noise}" if self.noise else ""
         frozen = f"-{self.frozen_curriculum}" if self.frozen_curriculum else ""
-        frozen += "".join(f"-{k}{v}" for k, v in sorted(self.frozen.items()))
+        frozen += "".join(f"-{k}{v}" for k, v in sorted({**self.frozen, **self.frozen_reward_weights}.items()))
         tag = f"-{self.tag}" if self.tag else ""
         return f"{self.agent}-{self.obs.replace('+', '-')}-{self.task}-{self.robot}{noise}{frozen}{tag}-s{self.seed}"
 
@@ -215,6 +220,8 @@ class RunSpec:
             args += ["--curriculum", self.frozen_curriculum]
         for key, value in sorted(self.frozen.items()):
             args += ["--set", f"{key}={value}"]  # the cell's frozen settings (``train.frozen``)
+        for term, weight in sorted(self.frozen_reward_weights.items()):
+            args += ["--reward-weight", f"{term}={weight}"]
         if self.noise:
             args += ["--set", f"kg.noise={self.noise}"]
         if self.switch:

@@ -27,10 +27,11 @@ expert-start resets on the two cover tasks, a fifth of the resets past the cover
 better, so the trainer's defaults are the best found; those on the cover tasks ran on their first revision,
 whose clear test paid for pushing the cube along (BENCHMARKS.md, "Where runs get stuck")."""
 FROZEN_BY_TASK: dict[str, dict[str, Any]] = {}
-"""Settings frozen for one task beyond ``FROZEN`` (M3PO and KG-M3PO; the grid passes them as ``--curriculum``
-and ``--set``): task -> a partial ``FROZEN`` of ``TASK_KEYS`` (a curriculum preset, ``agent_config``
-overrides). Empty: every task trains at ``FROZEN``."""
-TASK_KEYS = ("curriculum", "agent_config")
+"""Settings frozen for one task beyond ``FROZEN`` (M3PO and KG-M3PO; the grid passes them as ``--curriculum``,
+``--set`` and ``--reward-weight``): task -> a partial ``FROZEN`` of ``TASK_KEYS`` (a curriculum preset,
+``agent_config`` overrides, training reward weights on top of the shaping's). Empty: every task trains at
+``FROZEN``."""
+TASK_KEYS = ("curriculum", "agent_config", "reward_weights")
 """What ``FROZEN_BY_TASK`` may set for a task."""
 
 
@@ -47,4 +48,5 @@ def frozen_by_task(agent: str, task: str) -> dict[str, Any]:
 def frozen_for(agent: str, task: str) -> dict[str, Any]:
     """The frozen settings of one (agent, task) cell: ``FROZEN`` with that task's ``FROZEN_BY_TASK``."""
     extra = frozen_by_task(agent, task)
-    return {**FROZEN, **extra, "agent_config": {**FROZEN["agent_config"], **extra.get("agent_config", {})}}
+    merged = {k: {**FROZEN[k], **extra.get(k, {})} for k in ("agent_config", "reward_weights")}
+    return {**FROZEN, **extra, **merged}
