@@ -106,6 +106,7 @@ def test_reward_terms_in_info_sum_to_reward(camera_env):
         "staged",
         "events",
         "milestones",
+        "release",
         "action",
         "joint_motion",
         "collision",
