@@ -299,17 +299,23 @@ def test_a_task_s_frozen_agent_settings_reach_the_grid_the_report_and_the_depart
     assert TrainConfig(task="pick-cube").settings_tree()["frozen"]["differs"] == []
 
 
+def _frozen_grid(monkeypatch, task: str, cell: dict) -> dict:
+    """The ``single-task`` grid's runs by (agent, task), with ``cell`` frozen for ``task`` (``FROZEN_BY_TASK``)."""
+    from kgm3po.reproduce.plans import grid
+    from kgm3po.train import frozen
+
+    monkeypatch.setitem(frozen.FROZEN_BY_TASK, task, cell)
+    return {(r.agent, r.task): r for r in grid("single-task", "cpu", seeds=1)}
+
+
 def test_a_task_s_frozen_curriculum_reaches_the_grid_the_report_and_the_departures(monkeypatch):
     """A curriculum frozen for one task beside agent settings: the grid's runs of that task pass both and are
     named by both, the report counts that variant as the cell's, and a run without the curriculum departs."""
     from kgm3po.report.build import frozen_variant
-    from kgm3po.reproduce.plans import grid
     from kgm3po.train import frozen
     from kgm3po.train.trainer import TrainConfig
 
-    cell = {"curriculum": "cleared-starts", "agent_config": {"gamma": 0.95}}
-    monkeypatch.setitem(frozen.FROZEN_BY_TASK, "shell-pick", cell)
-    specs = {(r.agent, r.task): r for r in grid("single-task", "cpu", seeds=1)}
+    specs = _frozen_grid(monkeypatch, "shell-pick", {"curriculum": "cleared-starts", "agent_config": {"gamma": 0.95}})
     spec = specs[("kg-m3po", "shell-pick")]
     assert spec.name == "kg-m3po-camera-kg-shell-pick-franka-cleared-starts-gamma0.95-s0"
     args = spec.train_args(Path("x"))
@@ -331,13 +337,9 @@ def test_a_task_s_frozen_reward_weight_reaches_the_grid_the_report_and_the_depar
     ``--reward-weight`` and are named by it, the report counts that variant as the cell's, and a run of the task
     without the weight departs from the frozen settings in ``reward_weights``."""
     from kgm3po.report.build import frozen_variant
-    from kgm3po.reproduce.plans import grid
-    from kgm3po.train import frozen
     from kgm3po.train.trainer import TrainConfig
 
-    cell = {"curriculum": "carry-starts", "reward_weights": {"release": 0.5}}
-    monkeypatch.setitem(frozen.FROZEN_BY_TASK, "pick-place", cell)
-    specs = {(r.agent, r.task): r for r in grid("single-task", "cpu", seeds=1)}
+    specs = _frozen_grid(monkeypatch, "pick-place", {"curriculum": "carry-starts", "reward_weights": {"release": 0.5}})
     spec = specs[("kg-m3po", "pick-place")]
     assert spec.name == "kg-m3po-camera-kg-pick-place-franka-carry-starts-release0.5-s0"
     args = spec.train_args(Path("x"))
