@@ -86,12 +86,13 @@ def release(ctx: RewardContext, params: Mapping[str, float]) -> float:
     """``(1 - g) / 2`` for the gripper command ``g`` (-1 open ... +1 closed) given while the task's target was held
     where it is to be let go (``release_ready`` before the step: over the bin), else 0.
 
-    Why: the command holds a 4 cm cube anywhere in about [0, 1] and lets go only below about -0.1, so a
-    Gaussian policy holding at +0.8 with std 0.3 samples a release about once in a thousand steps, and no
+    Why: the command holds a 4 cm cube anywhere in about [0, 1] and lets go only below about -0.05, so a
+    Gaussian policy holding at +0.8 with std 0.3 samples a release about once in five hundred steps, and no
     sample short of the threshold changes the outcome: the policy gets no gradient toward the release
-    (BENCHMARKS.md, "Lever 9"). This term slopes that flat stretch, the action-side counterpart of
-    ManiSkill's ungrasp reward. Weight 0 in the task; a training run weights it with ``--reward-weight
-    release=W``, within the same bound as the levels."""
+    (BENCHMARKS.md, "Why the release is not explored"). This term slopes that flat stretch, the action-side
+    counterpart of ManiSkill's ungrasp reward. Weight 0 in the task; a training run weights it with
+    ``--reward-weight release=W``, within the same bound as the levels (at 0.5 it did not move the gripper:
+    "Lever 9")."""
     return float(ctx.prev.get("release_ready", 0.0)) * (1.0 - float(ctx.action[GRIPPER])) * 0.5
 
 
