@@ -37,8 +37,21 @@ PHASES = (
     (online.OnlineGraph, "_refresh"),
     (online.OnlineGraph, "_relations"),
     (tensors.GraphTensors, "write_states"),
+    (tensors.GraphTensors, "write_state"),
+    (perception.PointFusion, "observe"),
+    (perception.ObjectCloud, "add"),
+    (perception.ObjectCloud, "box"),
+    (manip_env.ManipulationEnv, "_observation"),
 )
-"""(owner, function) pairs timed: the batched step, the reset build, and their parts."""
+"""(owner, function) pairs timed: the batched step, the reset build, and their parts (``_observation`` is the
+whole observation, the wrist render that camera-only pays too included)."""
+MODULE_PHASES = (
+    (online, "compute_relations"),
+    (sources, "complete"),
+    (sources, "fit_box"),
+    (perception, "fit_box"),
+)
+"""(module, function) pairs timed where they are imported: the relations, amodal completion and box fits."""
 
 
 def _timed(owner: type, name: str, spent: dict[str, float]) -> None:
@@ -58,6 +71,21 @@ def _timed(owner: type, name: str, spent: dict[str, float]) -> None:
     setattr(owner, name, staticmethod(wrapper) if static else wrapper)
 
 
+def _timed_function(module, name: str, spent: dict[str, float]) -> None:
+    fn = getattr(module, name)
+    label = f"{module.__name__.rsplit('.', 1)[-1]}.{name}"
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            spent[label] += time.perf_counter() - t0
+
+    setattr(module, name, wrapper)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--task", default="pick-cube")
@@ -68,6 +96,8 @@ def main() -> None:
     spent: dict[str, float] = collections.defaultdict(float)
     for owner, name in PHASES:
         _timed(owner, name, spent)
+    for module, name in MODULE_PHASES:
+        _timed_function(module, name, spent)
     venv = make_vector_env(args.task, "franka", num_envs=args.envs, num_workers=0, obs_mode="camera+kg")
     actions = np.random.default_rng(0).uniform(-1, 1, (50 + args.steps, args.envs, 7))
     venv.reset(seed=0)
