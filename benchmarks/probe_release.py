@@ -7,7 +7,8 @@ po-pick-place), every gripper command of a sweep is held for up to three steps w
 commands let go of the cube (``grasped`` falls) and which put it in the bin (success). For each M3PO or
 KG-M3PO run given, its deterministic policy plays the same hand-overs; at every step with the cube over the
 bin the probe records the gripper entry's Gaussian (mean, standard deviation) and the chance that a sampled
-command falls below the release threshold, the way training explores.
+command falls below the release threshold, the way training explores. A second sweep caps the gripper command
+along the expert's own carry, from the lift to the bin: does carrying need a command near +1?
 """
 
 from __future__ import annotations
@@ -57,6 +58,34 @@ def sweep(task: str, robot: str, episodes: int) -> dict:
             let_go.append(released)
             ok.append(succeeded)
         out[f"{c:+.1f}"] = {"let_go": float(np.mean(let_go)), "success": float(np.mean(ok))}
+    return out
+
+
+def carry_sweep(task: str, robot: str, episodes: int) -> dict:
+    """For each command from +1 down to 0 (all above the release threshold): the scripted expert's carry from the
+    task's own resets with the gripper entry capped at that command from the lift on; how many lifted cubes
+    reach the bin's footprint still held and how many are dropped on the way."""
+    env = make_env(task, robot, obs_mode="state")
+    out = {}
+    for c in (1.0, 0.6, 0.3, 0.1, 0.0):
+        lifted = carried = dropped = 0
+        for ep in range(episodes):
+            _, info = env.reset(seed=EVAL_SEED + ep)
+            expert, held = env.task.expert(), False
+            for _ in range(env.horizon):
+                action = np.clip(expert.act(env.sim, env.task), -1.0, 1.0)
+                if held and action[-1] > 0:
+                    action[-1] = min(action[-1], c)
+                _, _, terminated, truncated, info = env.step(action)
+                q = info["privileged"]
+                if not held and q["grasped"] and q["target_height"] > 0.02:
+                    held, lifted = True, lifted + 1
+                if held and (q["over_bin"] or not q["grasped"]):
+                    carried, dropped = carried + int(q["over_bin"] > 0), dropped + int(q["over_bin"] == 0)
+                    break
+                if terminated or truncated:
+                    break
+        out[f"{c:+.1f}"] = {"lifted": lifted, "carried_over_bin": carried, "dropped": dropped}
     return out
 
 
@@ -138,11 +167,14 @@ def main() -> None:
     for c, r in swept.items():
         print(f"command {c}: let go {r['let_go']:.2f}  success {r['success']:.2f}")
     print(f"release threshold {thr:+.2f}")
+    carried = carry_sweep(args.task, args.robot, args.sweep_episodes)
+    for c, r in carried.items():
+        print(f"carry at command {c}: {r}")
     runs = [policy_at_the_bin(run, args.episodes, thr) for run in args.runs]
     for r in runs:
         print(json.dumps(r))
     if args.json is not None:
-        out = {"task": args.task, "robot": args.robot, "sweep": swept, "threshold": thr, "runs": runs}
+        out = {"task": args.task, "robot": args.robot, "sweep": swept, "threshold": thr, "carry": carried, "runs": runs}
         args.json.write_text(json.dumps(out, indent=1) + "\n")
 
 
