@@ -54,11 +54,8 @@ MODULE_PHASES = (
 """(module, function) pairs timed where they are imported: the relations, amodal completion and box fits."""
 
 
-def _timed(owner: type, name: str, spent: dict[str, float]) -> None:
-    raw = owner.__dict__[name]
-    static = isinstance(raw, staticmethod)
-    fn = raw.__func__ if static else raw
-    label = f"{owner.__name__}.{name}"
+def _timer(fn, label: str, spent: dict[str, float]):
+    """``fn`` wrapped so that its wall time accumulates in ``spent[label]``."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -68,22 +65,19 @@ def _timed(owner: type, name: str, spent: dict[str, float]) -> None:
         finally:
             spent[label] += time.perf_counter() - t0
 
+    return wrapper
+
+
+def _timed(owner: type, name: str, spent: dict[str, float]) -> None:
+    raw = owner.__dict__[name]
+    static = isinstance(raw, staticmethod)
+    wrapper = _timer(raw.__func__ if static else raw, f"{owner.__name__}.{name}", spent)
     setattr(owner, name, staticmethod(wrapper) if static else wrapper)
 
 
 def _timed_function(module, name: str, spent: dict[str, float]) -> None:
-    fn = getattr(module, name)
     label = f"{module.__name__.rsplit('.', 1)[-1]}.{name}"
-
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        t0 = time.perf_counter()
-        try:
-            return fn(*args, **kwargs)
-        finally:
-            spent[label] += time.perf_counter() - t0
-
-    setattr(module, name, wrapper)
+    setattr(module, name, _timer(getattr(module, name), label, spent))
 
 
 def main() -> None:
