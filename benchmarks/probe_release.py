@@ -24,6 +24,7 @@ import torch
 from kgm3po.envs.registry import make_env
 from kgm3po.eval.agent import EVAL_SEED, AgentPolicy
 from kgm3po.eval.rollouts import Transition, play
+from kgm3po.tasks.stages import LIFT_CLEARANCE
 from kgm3po.train.trainer import load_run
 
 COMMANDS = (1.0, 0.6, 0.2, 0.1, 0.0, -0.1, -0.2, -0.4, -0.6, -1.0)
@@ -70,7 +71,7 @@ def carry_sweep(task: str, robot: str, episodes: int) -> dict:
     for c in (1.0, 0.6, 0.3, 0.1, 0.0):
         lifted = carried = dropped = 0
         for ep in range(episodes):
-            _, info = env.reset(seed=EVAL_SEED + ep)
+            env.reset(seed=EVAL_SEED + ep)
             expert, held = env.task.expert(), False
             for _ in range(env.horizon):
                 action = np.clip(expert.act(env.sim, env.task), -1.0, 1.0)
@@ -78,10 +79,13 @@ def carry_sweep(task: str, robot: str, episodes: int) -> dict:
                     action[-1] = min(action[-1], c)
                 _, _, terminated, truncated, info = env.step(action)
                 q = info["privileged"]
-                if not held and q["grasped"] and q["target_height"] > 0.02:
+                if not held and q["grasped"] and q["target_height"] > LIFT_CLEARANCE:
                     held, lifted = True, lifted + 1
-                if held and (q["over_bin"] or not q["grasped"]):
-                    carried, dropped = carried + int(q["over_bin"] > 0), dropped + int(q["over_bin"] == 0)
+                if held and q["over_bin"]:
+                    carried += 1
+                    break
+                if held and not q["grasped"]:
+                    dropped += 1
                     break
                 if terminated or truncated:
                     break
@@ -116,7 +120,6 @@ def policy_at_the_bin(run: Path, episodes: int, thr: float) -> dict:
 
     model.policy = recorded
     over: list[bool] = []
-    episode_of: list[int] = []
     released, succeeded = [], []
 
     def on_step(_, t: Transition) -> None:
@@ -129,7 +132,6 @@ def policy_at_the_bin(run: Path, episodes: int, thr: float) -> dict:
             succeeded[-1] |= q["success"] > 0.0
         if not t.done:  # the policy is asked for an action in this state next
             over.append(q["over_bin"] > 0.0)
-            episode_of.append(len(released) - 1)
 
     torch.manual_seed(EVAL_SEED)
     play(env, AgentPolicy(agent), [EVAL_SEED + ep for ep in range(episodes)], on_step=on_step)
