@@ -64,6 +64,24 @@ def test_switches_and_schedules(kg_venv):
         make_agent("kg-m3po", space, 7, 5, {"planer": False})
 
 
+def test_the_gripper_std_floor_holds_only_the_gripper_entry_and_is_off_by_default(venv):
+    space = venv.single_observation_space
+    torch.manual_seed(0)
+    plain = make_agent("m3po", space, 7, 5)
+    torch.manual_seed(0)
+    floored = make_agent("m3po", space, 7, 5, {"gripper_std_min": 0.5})
+    obs = obs_to_torch(venv.reset(seed=0)[0])
+    with torch.no_grad():
+        floored.model.log_std.fill_(-2.0)  # learned far below the floor on every entry
+        plain.model.log_std.fill_(-2.0)
+        _, free = plain.model.policy(*plain.model.encode(obs))
+        _, held = floored.model.policy(*floored.model.encode(obs))
+    assert torch.allclose(free, torch.full_like(free, -2.0))
+    assert torch.allclose(held[:, :6], free[:, :6]) and torch.allclose(held[:, 6], torch.log(torch.tensor(0.5)))
+    with pytest.raises(ValueError, match="gripper_std_min"):
+        make_agent("m3po", space, 7, 5, {"gripper_std_min": -0.1})
+
+
 @pytest.mark.parametrize("dual_clip", [0.0, 3.0])
 def test_dual_clip_bounds_the_surrogate_of_tail_actions(venv, dual_clip):
     # stored log-probabilities 15 nats below the policy's: the ratios of planner-like tail actions are ~3e6

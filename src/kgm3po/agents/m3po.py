@@ -80,6 +80,10 @@ class M3POConfig(AgentConfig):
     value_coef: float = 0.5
     entropy_coef: float = 1e-3
     log_std_init: float = -0.5
+    gripper_std_min: float = 0.0
+    """A floor on the policy's standard deviation for the gripper command (0: none, the learned value alone).
+    The learned one shrinks where every opening before the target costs the grasp, so that the release is
+    never drawn (BENCHMARKS.md, "Why the release is not explored")."""
     planner: bool = True
     """Ablation switch: MPPI planning during collection."""
     p_plan_start: float = 0.5
@@ -132,6 +136,7 @@ class M3POConfig(AgentConfig):
         "consistency_coef": (0.0, None),
         "reward_coef": (0.0, None),
         "memory_dim": (1, None),
+        "gripper_std_min": (0.0, None),
     }
     choices: ClassVar[dict[str, tuple[Any, ...]]] = {"size": tuple(MODEL_SIZES), "memory": ("none", "gru")}
 
@@ -157,6 +162,7 @@ class M3PO(ModelPolicyState):
             self.bins,
             cfg.log_std_init,
             memory=cfg.memory_dim if cfg.memory == "gru" else 0,
+            gripper_std_min=cfg.gripper_std_min,
         )
         self._memory: dict[int, torch.Tensor] = {}
         """Per batch size (the training envs, an evaluation's single env), the memory each env's next step

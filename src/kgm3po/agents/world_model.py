@@ -11,6 +11,7 @@ pi(a | z, e) = N(tanh(mu(z, e)), exp(log_std))   log_std a free parameter per ac
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -21,6 +22,7 @@ from kgm3po.agents.common import SimNorm, TwoHot, mlp
 from kgm3po.agents.rollout import flatten
 from kgm3po.models import EncoderConfig, ObservationEncoder
 from kgm3po.settings import unknown
+from kgm3po.sim.controller import GRIPPER
 
 
 @dataclass(frozen=True)
@@ -140,12 +142,17 @@ class WorldModel(LatentModel):
         bins: TwoHot,
         log_std_init: float = -0.5,
         memory: int = 0,
+        gripper_std_min: float = 0.0,
     ) -> None:
+        """``gripper_std_min``: a floor on the policy's standard deviation for the gripper command (0: none)."""
         super().__init__(obs_space, action_dim, num_tasks, size, encoder, bins, memory=memory)
         L, H, E, A = size.latent, size.hidden, size.task_dim, action_dim
         self.V = mlp(L + E, H, bins.bins)
         self.mu = mlp(L + E, H, A)
         self.log_std = nn.Parameter(torch.full((A,), log_std_init))
+        if gripper_std_min > 0 and A <= GRIPPER:
+            raise ValueError(f"gripper_std_min needs the gripper command at action entry {GRIPPER}; actions have {A}")
+        self.gripper_log_std_min = math.log(gripper_std_min) if gripper_std_min > 0 else None
         nn.init.zeros_(self.V[-1].weight)  # every value prediction starts at zero
         nn.init.zeros_(self.V[-1].bias)
         with torch.no_grad():  # a near-zero initial policy mean: the untrained arm holds still (as in ActorCritic)
@@ -161,7 +168,11 @@ class WorldModel(LatentModel):
     def policy(self, z: torch.Tensor, e: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(mean, log_std) of the Gaussian policy."""
         mean = torch.tanh(self.mu(torch.cat([z, e], -1)))
-        return mean, self.log_std.clamp(-5.0, 1.0).expand_as(mean)
+        log_std = self.log_std.clamp(-5.0, 1.0)
+        if self.gripper_log_std_min is not None:  # the floor holds the gripper's exploration open
+            grip = log_std[GRIPPER : GRIPPER + 1].clamp(min=self.gripper_log_std_min)
+            log_std = torch.cat([log_std[:GRIPPER], grip, log_std[GRIPPER + 1 :]])
+        return mean, log_std.expand_as(mean)
 
     def prior(self, z: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
         """A policy sample clamped to [-1, 1] (the planner's prior)."""
