@@ -28,7 +28,10 @@ UV_VERSION=$(sed -n 's/^uv==\([0-9.]*\).*/\1/p' requirements.lock)
 python -m pip install -q "uv==$UV_VERSION"
 TORCH_SOURCE=(--extra-index-url https://download.pytorch.org/whl/cpu)
 [ -d /opt/wheels ] && TORCH_SOURCE=(--find-links /opt/wheels)
-uv pip install -q --python .venv/bin/python --require-hashes "${TORCH_SOURCE[@]}" -r requirements.lock
+# bytecode compiled once here: where PYTHONDONTWRITEBYTECODE is set, every new process would otherwise compile
+# torch, numba and the rest from source again (BENCHMARKS.md, "Test suite")
+uv pip install -q --python .venv/bin/python --require-hashes --compile-bytecode "${TORCH_SOURCE[@]}" -r requirements.lock
 uv pip install -q --python .venv/bin/python --no-deps -e .
+python -m compileall -q src >/dev/null
 python scripts/check_lock.py requirements.lock
 python -c "import kgm3po, mujoco; print('kgm3po', kgm3po.__version__, 'mujoco', mujoco.__version__)"
