@@ -22,6 +22,7 @@ from kgm3po.envs.registry import make_env
 from kgm3po.eval.agent import EVAL_SEED, AgentPolicy
 from kgm3po.eval.rollouts import Transition, play
 from kgm3po.sim.backend import MujocoBackend
+from kgm3po.train.run_dir import write_json
 from kgm3po.train.trainer import load_run
 
 
@@ -93,11 +94,9 @@ def main() -> None:
         if cfg.task not in out["expert"]:
             out["expert"][cfg.task] = probe(env, expert_act(env), args.episodes)
         env.close()
-    text = json.dumps(out, indent=1)
-    print(text)
+    print(json.dumps(out, indent=1))
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
+        write_json(args.json, out)
 
 
 if __name__ == "__main__":
