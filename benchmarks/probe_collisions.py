@@ -20,20 +20,20 @@ import torch
 
 from kgm3po.envs.registry import make_env
 from kgm3po.eval.agent import EVAL_SEED, AgentPolicy
-from kgm3po.eval.rollouts import Transition, play
+from kgm3po.eval.rollouts import Transition, play, policy_fn
 from kgm3po.sim.backend import MujocoBackend
 from kgm3po.train.run_dir import write_json
 from kgm3po.train.trainer import load_run
 
 
 def _pairs(sim: MujocoBackend) -> set[tuple[str, str]]:
-    """(robot body, obstacle geom) pairs in contact now."""
+    """(robot body, obstacle geom) pairs in contact now (the scene's own robot and obstacle geom lists)."""
     m, d = sim.model, sim.data
-    robot, obstacle = sim._robot_geom, sim._obstacle_geom
+    robot, obstacle = set(sim.scene.robot_geoms.tolist()), set(sim.scene.obstacle_geoms.tolist())
     found = set()
     for c in d.contact[: d.ncon]:
         for a, b in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
-            if robot[a] and obstacle[b]:
+            if a in robot and b in obstacle:
                 body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[a])
                 geom = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, b)
                 other = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[b])
@@ -41,7 +41,7 @@ def _pairs(sim: MujocoBackend) -> set[tuple[str, str]]:
     return found
 
 
-def probe(env, act, episodes: int) -> dict:
+def probe(env, act, episodes: int, on_reset=lambda: None) -> dict:
     """Collision steps per episode and the pairs hit, over ``episodes`` evaluation seeds."""
     sim = env.unwrapped.sim
     hits: collections.Counter = collections.Counter()
@@ -57,7 +57,7 @@ def probe(env, act, episodes: int) -> dict:
             hits.update(_pairs(sim))
 
     torch.manual_seed(EVAL_SEED)
-    play(env, act, [EVAL_SEED + ep for ep in range(episodes)], on_step=on_step)
+    play(env, act, [EVAL_SEED + ep for ep in range(episodes)], on_reset=on_reset, on_step=on_step)
     return {
         "episodes": episodes,
         "steps": steps,
@@ -65,18 +65,6 @@ def probe(env, act, episodes: int) -> dict:
         "collision_steps_per_episode": touching / episodes,
         "pairs": [{"robot": r, "obstacle": o, "steps": n} for (r, o), n in hits.most_common()],
     }
-
-
-def expert_act(env):
-    """The scripted expert as an ``act(obs)`` callable (a fresh plan every episode)."""
-    u = env.unwrapped
-    state = {"expert": None}
-
-    def act(_obs):
-        return state["expert"].act(u.sim, u.task)
-
-    act.reset = lambda: state.update(expert=u.task.expert())
-    return act
 
 
 def main() -> None:
@@ -92,7 +80,8 @@ def main() -> None:
         env = make_env(cfg.task, cfg.robot, obs_mode=cfg.obs or "camera+kg", **cfg.env_settings)
         out["runs"][str(run)] = {"task": cfg.task, **probe(env, AgentPolicy(agent), args.episodes)}
         if cfg.task not in out["expert"]:
-            out["expert"][cfg.task] = probe(env, expert_act(env), args.episodes)
+            act, on_reset = policy_fn(env.unwrapped, "expert", EVAL_SEED)
+            out["expert"][cfg.task] = probe(env, lambda _obs, act=act: act(), args.episodes, on_reset)
         env.close()
     print(json.dumps(out, indent=1))
     if args.json:
