@@ -82,6 +82,32 @@ def test_the_gripper_std_floor_holds_only_the_gripper_entry_and_is_off_by_defaul
         make_agent("m3po", space, 7, 5, {"gripper_std_min": -0.1})
 
 
+def test_a_state_std_starts_at_the_shared_one_then_varies_by_state_and_learns(venv):
+    space = venv.single_observation_space
+    torch.manual_seed(0)
+    plain = make_agent("m3po", space, 7, 5, {"size": "tiny"})
+    assert plain.model.sigma is None  # off by default: no head, the same initial weights as before
+    torch.manual_seed(0)
+    agent = make_agent("m3po", space, 7, 5, {"size": "tiny", "policy_std": "state", "gripper_std_min": 0.5})
+    obs = obs_to_torch(venv.reset(seed=0)[0])
+    z, e = agent.model.encode(obs)
+    mean, log_std = agent.model.policy(z, e)
+    start = agent.model.log_std.clamp(-5.0, 1.0).detach().clone()
+    start[6] = max(float(start[6]), float(np.log(0.5)))  # the floor still holds the gripper entry
+    assert torch.allclose(log_std, start.expand_as(mean))
+    loss = log_std.sum()
+    loss.backward()
+    assert agent.model.sigma[-1].weight.grad.abs().sum() > 0  # the head gets the policy's gradient
+    with torch.no_grad():
+        agent.model.sigma[-1].weight.normal_(0.0, 1.0)
+        agent.model.sigma[-1].bias.fill_(-3.0)
+        _, log_std = agent.model.policy(z, e)
+    assert not torch.allclose(log_std[0, :6], log_std[1, :6])  # two envs' states, two spreads
+    assert torch.all(log_std[:, 6] >= np.log(0.5) - 1e-6)
+    with pytest.raises(ValueError, match="policy_std"):
+        make_agent("m3po", space, 7, 5, {"policy_std": "per-env"})
+
+
 @pytest.mark.parametrize("dual_clip", [0.0, 3.0])
 def test_dual_clip_bounds_the_surrogate_of_tail_actions(venv, dual_clip):
     # stored log-probabilities 15 nats below the policy's: the ratios of planner-like tail actions are ~3e6

@@ -84,6 +84,10 @@ class M3POConfig(AgentConfig):
     """A floor on the policy's standard deviation for the gripper command (0: none, the learned value alone).
     The learned one shrinks where every opening before the target costs the grasp, so that the release is
     never drawn (BENCHMARKS.md, "Why the release is not explored")."""
+    policy_std: str = "global"
+    """``global``: one learned log standard deviation per action entry, the same in every state (CleanRL's
+    PPO); ``state``: that value plus a head on the latent (TD-MPC2's policy prior has one), so that the policy
+    can explore the gripper where letting go pays and keep it still where an opening drops what it carries."""
     planner: bool = True
     """Ablation switch: MPPI planning during collection."""
     p_plan_start: float = 0.5
@@ -138,7 +142,11 @@ class M3POConfig(AgentConfig):
         "memory_dim": (1, None),
         "gripper_std_min": (0.0, None),
     }
-    choices: ClassVar[dict[str, tuple[Any, ...]]] = {"size": tuple(MODEL_SIZES), "memory": ("none", "gru")}
+    choices: ClassVar[dict[str, tuple[Any, ...]]] = {
+        "size": tuple(MODEL_SIZES),
+        "memory": ("none", "gru"),
+        "policy_std": ("global", "state"),
+    }
 
 
 class M3PO(ModelPolicyState):
@@ -163,6 +171,7 @@ class M3PO(ModelPolicyState):
             cfg.log_std_init,
             memory=cfg.memory_dim if cfg.memory == "gru" else 0,
             gripper_std_min=cfg.gripper_std_min,
+            state_std=cfg.policy_std == "state",
         )
         self._memory: dict[int, torch.Tensor] = {}
         """Per batch size (the training envs, an evaluation's single env), the memory each env's next step

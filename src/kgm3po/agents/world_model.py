@@ -6,7 +6,8 @@ e  = task embedding (nn.Embedding, max-norm 1), from the obs's task one-hot
 m  = GRU(s, m_prev)  optional recurrent memory over the fused state, zero at episode starts
 z  = h(s, e)  or  h(s, m, e)  SimNorm latent        z' = d(z, a, e)   SimNorm latent
 r  = R(z, a, e)     two-hot symlog        v  = V(z, e)      two-hot symlog
-pi(a | z, e) = N(tanh(mu(z, e)), exp(log_std))   log_std a free parameter per action dimension
+pi(a | z, e) = N(tanh(mu(z, e)), exp(log_std))   log_std a free parameter per action dimension, or that
+               parameter plus a head sigma(z, e) (``state_std``)
 """
 
 from __future__ import annotations
@@ -143,13 +144,20 @@ class WorldModel(LatentModel):
         log_std_init: float = -0.5,
         memory: int = 0,
         gripper_std_min: float = 0.0,
+        state_std: bool = False,
     ) -> None:
-        """``gripper_std_min``: a floor on the policy's standard deviation for the gripper command (0: none)."""
+        """``gripper_std_min``: a floor on the policy's standard deviation for the gripper command (0: none).
+        ``state_std``: the log standard deviation also depends on the state, through a head that starts at zero."""
         super().__init__(obs_space, action_dim, num_tasks, size, encoder, bins, memory=memory)
         L, H, E, A = size.latent, size.hidden, size.task_dim, action_dim
         self.V = mlp(L + E, H, bins.bins)
         self.mu = mlp(L + E, H, A)
         self.log_std = nn.Parameter(torch.full((A,), log_std_init))
+        self.sigma: nn.Sequential | None = None
+        if state_std:  # built only when asked, so that runs without it draw the same initial weights as before
+            self.sigma = mlp(L + E, H, A)
+            nn.init.zeros_(self.sigma[-1].weight)  # every state starts at the shared log_std
+            nn.init.zeros_(self.sigma[-1].bias)
         if gripper_std_min > 0 and A <= GRIPPER:
             raise ValueError(f"gripper_std_min needs the gripper command at action entry {GRIPPER}; actions have {A}")
         self.gripper_log_std_min = math.log(gripper_std_min) if gripper_std_min > 0 else None
@@ -167,11 +175,13 @@ class WorldModel(LatentModel):
 
     def policy(self, z: torch.Tensor, e: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(mean, log_std) of the Gaussian policy."""
-        mean = torch.tanh(self.mu(torch.cat([z, e], -1)))
-        log_std = self.log_std.clamp(-5.0, 1.0)
+        x = torch.cat([z, e], -1)
+        mean = torch.tanh(self.mu(x))
+        log_std = self.log_std if self.sigma is None else self.log_std + self.sigma(x)
+        log_std = log_std.clamp(-5.0, 1.0)
         if self.gripper_log_std_min is not None:  # the floor holds the gripper's exploration open
-            grip = log_std[GRIPPER : GRIPPER + 1].clamp(min=self.gripper_log_std_min)
-            log_std = torch.cat([log_std[:GRIPPER], grip, log_std[GRIPPER + 1 :]])
+            grip = log_std[..., GRIPPER : GRIPPER + 1].clamp(min=self.gripper_log_std_min)
+            log_std = torch.cat([log_std[..., :GRIPPER], grip, log_std[..., GRIPPER + 1 :]], -1)
         return mean, log_std.expand_as(mean)
 
     def prior(self, z: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
