@@ -34,14 +34,39 @@ def _arm(task: str, envs: int, obs: str, batched: bool):
     return venv
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def worker_args(doc: str) -> argparse.Namespace:
+    """The arguments of a one-worker interleaved benchmark (``doc``: its module docstring)."""
+    p = argparse.ArgumentParser(description=doc.splitlines()[0])
     p.add_argument("--task", default="pick-cube")
     p.add_argument("--envs", type=int, default=8, help="envs of the one worker (16 envs on 2 workers: 8)")
     p.add_argument("--rounds", type=int, default=6)
     p.add_argument("--steps", type=int, default=60, help="vector steps per arm and round")
     p.add_argument("--json", type=Path, default=None)
-    args = p.parse_args()
+    return p.parse_args()
+
+
+def worker_header(script: str, args: argparse.Namespace) -> dict:
+    """The date, command and provenance a one-worker benchmark's result starts with."""
+    return {
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+        "command": f"python benchmarks/{script} "
+        + f"--task {args.task} --envs {args.envs} --rounds {args.rounds} --steps {args.steps}",
+        "provenance": provenance(),
+    }
+
+
+def emit(result: dict, args: argparse.Namespace) -> None:
+    """Print the result (without its per-round figures when a file gets them) and write ``--json``."""
+    print(
+        json.dumps(result if args.json is None else {k: v for k, v in result.items() if k != "ms_per_round"}, indent=1)
+    )
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=1) + "\n")
+
+
+def main() -> None:
+    args = worker_args(__doc__)
     arms = {
         "camera": _arm(args.task, args.envs, "camera", False),
         "camera+kg, each env alone": _arm(args.task, args.envs, "camera+kg", False),
@@ -68,19 +93,13 @@ def main() -> None:
     med = {k: statistics.median(v) for k, v in ms.items()}
     cam = med["camera"]
     result = {
-        "date": time.strftime("%Y-%m-%d %H:%M"),
-        "command": "python benchmarks/bench_graph_batch.py "
-        + f"--task {args.task} --envs {args.envs} --rounds {args.rounds} --steps {args.steps}",
-        "provenance": provenance(),
+        **worker_header("bench_graph_batch.py", args),
         "ms_per_env_step": {k: round(v, 4) for k, v in med.items()},
         "ms_per_round": {k: [round(x, 4) for x in v] for k, v in ms.items()},
         "kg_over_camera": {k: round(v / cam, 3) for k, v in med.items() if k != "camera"},
         "batched_saves_ms": round(med["camera+kg, each env alone"] - med["camera+kg, batched"], 4),
     }
-    print(json.dumps(result if args.json is None else {k: result[k] for k in result if k != "ms_per_round"}, indent=1))
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=1) + "\n")
+    emit(result, args)
 
 
 if __name__ == "__main__":

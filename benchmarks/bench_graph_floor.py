@@ -14,19 +14,16 @@ step, perf_counter; the ratios to the camera step are what carries over between 
 
 from __future__ import annotations
 
-import argparse
 import collections
-import json
 import statistics
 import time
-from pathlib import Path
 
 import numpy as np
+from bench_graph_batch import emit, worker_args, worker_header
 from bench_graph_phases import _timer
 
 from kgm3po.envs.vector import make_vector_env
 from kgm3po.knowledge import perception, sources
-from kgm3po.provenance import provenance
 from kgm3po.sim import rendering
 
 KERNELS = (
@@ -42,13 +39,7 @@ KERNELS = (
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--task", default="pick-cube")
-    p.add_argument("--envs", type=int, default=8, help="envs of the one worker (16 envs on 2 workers: 8)")
-    p.add_argument("--rounds", type=int, default=6)
-    p.add_argument("--steps", type=int, default=60, help="vector steps per arm and round")
-    p.add_argument("--json", type=Path, default=None)
-    args = p.parse_args()
+    args = worker_args(__doc__)
     spent: dict[str, float] = collections.defaultdict(float)
     rendering.Renderer.render = _timer(rendering.Renderer.render, "render", spent)
     for name in KERNELS:
@@ -88,10 +79,7 @@ def main() -> None:
     floor_fits = [f + x / c for f, x, c in zip(floor, rows["fits"], cam, strict=True)]
     med = {k: statistics.median(v) for k, v in rows.items()}
     result = {
-        "date": time.strftime("%Y-%m-%d %H:%M"),
-        "command": "python benchmarks/bench_graph_floor.py "
-        + f"--task {args.task} --envs {args.envs} --rounds {args.rounds} --steps {args.steps}",
-        "provenance": provenance(),
+        **worker_header("bench_graph_floor.py", args),
         "ms_per_env_step": {k: round(v, 4) for k, v in med.items()},
         "extra_render_ms": round(statistics.median(extra_render), 4),
         "kg_over_camera": round(statistics.median([k / c for k, c in zip(kg, cam, strict=True)]), 3),
@@ -99,10 +87,7 @@ def main() -> None:
         "floor_with_fits_over_camera": round(statistics.median(floor_fits), 3),
         "ms_per_round": {k: [round(x, 4) for x in v] for k, v in rows.items()},
     }
-    print(json.dumps({k: v for k, v in result.items() if k != "ms_per_round"}, indent=1))
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=1) + "\n")
+    emit(result, args)
 
 
 if __name__ == "__main__":
