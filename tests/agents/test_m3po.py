@@ -108,6 +108,17 @@ def test_a_state_std_starts_at_the_shared_one_then_varies_by_state_and_learns(ve
         make_agent("m3po", space, 7, 5, {"policy_std": "per-env"})
 
 
+def test_an_update_reports_the_latent_spread_and_a_collapsed_latent_reads_zero(venv):
+    torch.manual_seed(0)
+    settings = {"size": "tiny", "rollout": 4, "epochs": 1, "minibatches": 1, "planner": False}
+    agent = make_agent("m3po", venv.single_observation_space, 7, 5, settings)
+    ro = collect(agent, venv, 4)
+    assert agent.update(ro)["latent_std"] > 1e-3
+    with torch.no_grad():  # the latent's last layer silenced: every state maps to the same SimNorm point
+        agent.model.h[-2].weight.zero_()
+    assert agent.update(ro)["latent_std"] < 1e-6
+
+
 @pytest.mark.parametrize("dual_clip", [0.0, 3.0])
 def test_dual_clip_bounds_the_surrogate_of_tail_actions(venv, dual_clip):
     # stored log-probabilities 15 nats below the policy's: the ratios of planner-like tail actions are ~3e6

@@ -18,13 +18,14 @@ def _log(run: Path, points: dict[str, dict[int, float]], purge_step: int | None 
     writer.close()
 
 
-def test_scalars_keep_eval_and_reward_series_and_a_resume_replaces_what_it_purged(tmp_path: Path):
+def test_scalars_keep_eval_reward_and_latent_series_and_a_resume_replaces_what_it_purged(tmp_path: Path):
     run = tmp_path / "run"
     _log(run, {"eval/pick-cube/stage/reach": {100: 0.25, 200: 0.5, 300: 0.75}, "train/reward/success": {100: 1.0},
-               "train/loss": {100: 3.0}})  # fmt: skip
+               "train/loss": {100: 3.0}, "train/latent_std": {100: 0.125}})  # fmt: skip
     _log(run, {"eval/pick-cube/stage/reach": {200: 0.6}}, purge_step=200)  # resumed from step 200's checkpoint
     scalars = read_scalars(run)
-    assert scalars == {"eval/pick-cube/stage/reach": {"100": 0.25, "200": 0.6}, "train/reward/success": {"100": 1.0}}
+    assert scalars == {"eval/pick-cube/stage/reach": {"100": 0.25, "200": 0.6}, "train/reward/success": {"100": 1.0},
+                       "train/latent_std": {"100": 0.125}}  # fmt: skip
     assert write_scalars(run, tmp_path / "scalars.json")
     assert json.loads((tmp_path / "scalars.json").read_text()) == scalars
 

@@ -1,9 +1,9 @@
 """A run's TensorBoard scalars as one small JSON file (``scalars.json``) that a committed result keeps.
 
 The compact files hold the final evaluation and the training metrics; the share of episodes that reached each
-stage at every evaluation and the training reward's terms live only in TensorBoard, which a committed result
-leaves out (its event files are large and binary). ``scalars.json`` keeps those series as
-``{tag: {env_step: value}}``, read with TensorBoard's own event reader.
+stage at every evaluation, the training reward's terms and the latent's health live only in TensorBoard,
+which a committed result leaves out (its event files are large and binary). ``scalars.json`` keeps those
+series as ``{tag: {env_step: value}}``, read with TensorBoard's own event reader.
 """
 
 from __future__ import annotations
@@ -14,9 +14,10 @@ from pathlib import Path
 from kgm3po.train.run_log import TENSORBOARD_DIR
 
 SCALARS_NAME = "scalars.json"
-SCALAR_PREFIXES = ("eval/", "train/reward/")
-"""Which TensorBoard tags ``scalars.json`` keeps: every evaluation series (scores, success, stage shares) and
-the training reward's per-term episode sums."""
+SCALAR_PREFIXES = ("eval/", "train/reward/", "train/latent_std", "train/consistency_loss")
+"""Which TensorBoard tags ``scalars.json`` keeps: every evaluation series (scores, success, stage shares), the
+training reward's per-term episode sums, and the two series that show a collapsed latent (its spread over the
+minibatch, and a consistency loss of exactly 0)."""
 DIGITS = 4
 
 
