@@ -363,8 +363,9 @@ class M3PO(ModelPolicyState):
         entropy = gaussian_entropy(log_std).mean()
         loss = pg + c.value_coef * v_loss - c.entropy_coef * entropy
         parts = {"policy_loss": pg.item(), "value_loss": v_loss.item(), "entropy": entropy.item()}
-        # the latent's spread over the minibatch: near 0 it has collapsed to one point (BENCHMARKS.md, "Where
-        # runs get stuck"), and the policy then acts the same in every state
+        # the latent's spread over the minibatch: the untrained one is nearly uniform (~0.004); near 0 later on,
+        # it has collapsed to one point and the policy acts the same in every state (BENCHMARKS.md, "Where runs
+        # get stuck")
         parts["latent_std"] = z.detach().std(0).mean().item()
         own = ~ro.extras["planned"][:, idx].reshape(-1)  # KL is meaningful on the policy's own samples
         kl = (ratio - 1) - ratio.log()
