@@ -299,6 +299,27 @@ def test_a_task_s_frozen_agent_settings_reach_the_grid_the_report_and_the_depart
     assert TrainConfig(task="pick-cube").settings_tree()["frozen"]["differs"] == []
 
 
+def test_po_pick_place_trains_at_its_frozen_consistency_weight_and_records_when_it_was_frozen():
+    """The one task-level setting frozen today: po-pick-place's M3PO agents train at consistency weight 2 (the
+    grid passes it and names the cells by it), ``settings.json`` records the date beside the global one, and a
+    po-pick-place run at the agent's default weight departs; the baselines and other tasks are untouched."""
+    from kgm3po.reproduce.plans import grid
+    from kgm3po.train.frozen import FROZEN_BY_TASK_ON, FROZEN_ON
+    from kgm3po.train.trainer import TrainConfig
+
+    specs = {(r.agent, r.task): r for r in grid("single-task", "cpu", seeds=1)}
+    spec = specs[("kg-m3po", "po-pick-place")]
+    assert spec.name == "kg-m3po-camera-kg-po-pick-place-franka-consistency_coef2.0-s0"
+    assert "consistency_coef=2.0" in specs[("m3po", "po-pick-place")].train_args(Path("x"))
+    assert "consistency_coef=2.0" not in specs[("tdmpc2", "po-pick-place")].train_args(Path("x"))
+    assert "consistency_coef=2.0" not in specs[("kg-m3po", "po-pick")].train_args(Path("x"))
+    kept = TrainConfig(agent="m3po", task="po-pick-place", agent_config={"consistency_coef": 2}).settings_tree()
+    on = FROZEN_BY_TASK_ON["po-pick-place"]
+    assert kept["frozen"] == {"on": FROZEN_ON, "task_on": on, "differs": []}
+    assert TrainConfig(task="po-pick-place").settings_tree()["frozen"]["differs"] == ["agent_config"]
+    assert "task_on" not in TrainConfig(task="po-pick").settings_tree()["frozen"]
+
+
 def _frozen_grid(monkeypatch, task: str, cell: dict) -> dict:
     """The ``single-task`` grid's runs by (agent, task), with ``cell`` frozen for ``task`` (``FROZEN_BY_TASK``)."""
     from kgm3po.reproduce.plans import grid

@@ -27,11 +27,17 @@ pick-place, milestones shaping, γ 0.95 and expert-start resets on the two cover
 the cover at γ 0.95 on shell-pick) did no better, so the trainer's defaults are the best found; the early ones on
 the cover tasks ran on their first revision, whose clear test paid for pushing the cube along (BENCHMARKS.md,
 "Where runs get stuck")."""
-FROZEN_BY_TASK: dict[str, dict[str, Any]] = {}
+FROZEN_BY_TASK: dict[str, dict[str, Any]] = {
+    "po-pick-place": {"agent_config": {"consistency_coef": 2.0}},
+}
 """Settings frozen for one task beyond ``FROZEN`` (M3PO and KG-M3PO; the grid passes them as ``--curriculum``,
 ``--set`` and ``--reward-weight``): task -> a partial ``FROZEN`` of ``TASK_KEYS`` (a curriculum preset,
-``agent_config`` overrides, training reward weights on top of the shaping's). Empty: every task trains at
-``FROZEN``."""
+``agent_config`` overrides, training reward weights on top of the shaping's). po-pick-place trains its world
+model at a tenth of the consistency weight: at the default both agents' latents collapsed to one state and the
+policy to one action, and at 2 the latent stays spread and the cover comes off (BENCHMARKS.md, "Where runs get
+stuck")."""
+FROZEN_BY_TASK_ON: dict[str, str] = {"po-pick-place": "2026-12-25"}
+"""When each task's ``FROZEN_BY_TASK`` entry was frozen (``settings.json`` records it beside ``FROZEN_ON``)."""
 TASK_KEYS = ("curriculum", "agent_config", "reward_weights")
 """What ``FROZEN_BY_TASK`` may set for a task."""
 

@@ -40,7 +40,7 @@ from kgm3po.tasks.curriculum import describe, preset_terms, without_pinned
 from kgm3po.train.checkpoint import CheckpointManager, capture_rng, load_checkpoint, restore_rng, save_checkpoint
 from kgm3po.train.collect import VectorCollector
 from kgm3po.train.cost import RunCost
-from kgm3po.train.frozen import FROZEN_ON, frozen_for
+from kgm3po.train.frozen import FROZEN_BY_TASK_ON, FROZEN_ON, frozen_by_task, frozen_for
 from kgm3po.train.revisions import SETTINGS_KEY, task_revisions
 from kgm3po.train.run_dir import check_resume, load_config, make_run_dir, save_config, write_json
 from kgm3po.train.run_log import RunLogger
@@ -246,8 +246,9 @@ class TrainConfig:
         }
 
     def frozen_departures(self) -> dict[str, Any]:
-        """The date the grid's settings were frozen (``frozen.FROZEN_ON``) and which of this run's (agent, task)
-        frozen settings (``frozen.frozen_for``) it departs from (empty: a run at the frozen defaults)."""
+        """The date the grid's settings were frozen (``frozen.FROZEN_ON``; ``task_on``: when its task's own were,
+        ``FROZEN_BY_TASK_ON``) and which of this run's (agent, task) frozen settings (``frozen.frozen_for``) it
+        departs from (empty: a run at the frozen defaults)."""
         frozen = frozen_for(self.agent, self.task)
         differs = [k for k in ("curriculum", "shaping") if getattr(self, k) != frozen[k]]
         gamma = self.agent_settings.gamma
@@ -257,7 +258,8 @@ class TrainConfig:
         ):
             differs.append("reward_weights")
         differs += [k for k in ("agent_config", "kg") if (getattr(self, k) or {}) != frozen[k]]
-        return {"on": FROZEN_ON, "differs": differs}
+        task_on = FROZEN_BY_TASK_ON.get(self.task) if frozen_by_task(self.agent, self.task) else None
+        return {"on": FROZEN_ON, **({"task_on": task_on} if task_on else {}), "differs": differs}
 
     @property
     def env_settings(self) -> dict[str, Any]:
