@@ -108,6 +108,28 @@ def test_a_state_std_starts_at_the_shared_one_then_varies_by_state_and_learns(ve
         make_agent("m3po", space, 7, 5, {"policy_std": "per-env"})
 
 
+def test_the_mean_penalty_pulls_a_saturated_policy_mean_back_and_is_off_by_default(venv):
+    """With ``mean_reg`` the update shrinks policy-mean logits driven deep into the tanh's flat tails, where
+    the policy gradient alone barely moves them; at 0 the update logs nothing new and adds no loss."""
+    settings = {"size": "tiny", "rollout": 4, "epochs": 2, "minibatches": 1, "planner": False, "bonus": False}
+    torch.manual_seed(0)
+    ro = collect(make_agent("m3po", venv.single_observation_space, 7, 5, settings), venv, 4)
+    obs = obs_to_torch(venv.reset(seed=1)[0])
+    after = {}
+    for reg in (0.0, 1.0):
+        torch.manual_seed(0)
+        agent = make_agent("m3po", venv.single_observation_space, 7, 5, {**settings, "mean_reg": reg})
+        with torch.no_grad():
+            agent.model.mu[-1].bias.fill_(4.0)  # every entry's mean at tanh(4) = 0.9993
+        parts = agent.update(ro)
+        assert ("mean_logit_abs_max" in parts) == (reg > 0)
+        with torch.no_grad():
+            after[reg] = agent.model.mean_logits(*agent.model.encode(obs)).mean().item()
+    assert after[1.0] < after[0.0] - 1e-3 and after[0.0] > 3.9
+    with pytest.raises(ValueError, match="mean_reg"):
+        make_agent("m3po", venv.single_observation_space, 7, 5, {"mean_reg": -1.0})
+
+
 def test_an_update_reports_the_latent_spread_and_a_collapsed_latent_reads_zero(venv):
     torch.manual_seed(0)
     settings = {"size": "tiny", "rollout": 4, "epochs": 1, "minibatches": 1, "planner": False}

@@ -88,6 +88,11 @@ class M3POConfig(AgentConfig):
     """``global``: one learned log standard deviation per action entry, the same in every state (CleanRL's
     PPO); ``state``: that value plus a head on the latent (TD-MPC2's policy prior has one), so that the policy
     can explore the gripper where letting go pays and keep it still where an opening drops what it carries."""
+    mean_reg: float = 0.0
+    """Weight of a penalty on the squared policy mean before its tanh (0: none; the original SAC code's
+    ``policy_mean_reg_weight`` is 1e-3). Where the tanh saturates its slope vanishes, so an action entry held at
+    one bound for a whole stage (the gripper closed through a carry) can no longer be moved by the advantage of
+    the next stage (BENCHMARKS.md, "Why the release is not explored")."""
     planner: bool = True
     """Ablation switch: MPPI planning during collection."""
     p_plan_start: float = 0.5
@@ -141,6 +146,7 @@ class M3POConfig(AgentConfig):
         "reward_coef": (0.0, None),
         "memory_dim": (1, None),
         "gripper_std_min": (0.0, None),
+        "mean_reg": (0.0, None),
     }
     choices: ClassVar[dict[str, tuple[Any, ...]]] = {
         "size": tuple(MODEL_SIZES),
@@ -363,6 +369,10 @@ class M3PO(ModelPolicyState):
         entropy = gaussian_entropy(log_std).mean()
         loss = pg + c.value_coef * v_loss - c.entropy_coef * entropy
         parts = {"policy_loss": pg.item(), "value_loss": v_loss.item(), "entropy": entropy.item()}
+        if c.mean_reg > 0:
+            logits = self.model.mean_logits(z, e)
+            loss = loss + c.mean_reg * logits.pow(2).mean()
+            parts["mean_logit_abs_max"] = logits.detach().abs().max().item()
         # the latent's spread over the minibatch: the untrained one is nearly uniform (~0.004); near 0 later on,
         # it has collapsed to one point and the policy acts the same in every state (BENCHMARKS.md, "Where runs
         # get stuck")

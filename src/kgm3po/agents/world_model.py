@@ -184,6 +184,10 @@ class WorldModel(LatentModel):
             log_std = torch.cat([log_std[..., :GRIPPER], grip, log_std[..., GRIPPER + 1 :]], -1)
         return mean, log_std.expand_as(mean)
 
+    def mean_logits(self, z: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+        """The policy mean before its tanh (what ``M3POConfig.mean_reg`` keeps out of saturation)."""
+        return self.mu(torch.cat([z, e], -1))
+
     def prior(self, z: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
         """A policy sample clamped to [-1, 1] (the planner's prior)."""
         mean, log_std = self.policy(z, e)
