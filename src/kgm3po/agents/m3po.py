@@ -89,8 +89,8 @@ class M3POConfig(AgentConfig):
     PPO); ``state``: that value plus a head on the latent (TD-MPC2's policy prior has one), so that the policy
     can explore the gripper where letting go pays and keep it still where an opening drops what it carries."""
     mean_reg: float = 0.0
-    """Weight of a penalty on the squared policy mean before its tanh (0: none; the original SAC code's
-    ``policy_mean_reg_weight`` is 1e-3). Where the tanh saturates its slope vanishes, so an action entry held at
+    """Weight of a penalty on the squared policy mean before its tanh, per action entry (0: none; the original
+    SAC code's ``policy_mean_reg_weight`` is 1e-3 over the mean of the entries). Where the tanh saturates its slope vanishes, so an action entry held at
     one bound for a whole stage (the gripper closed through a carry) can no longer be moved by the advantage of
     the next stage (BENCHMARKS.md, "Why the release is not explored")."""
     planner: bool = True
@@ -371,7 +371,7 @@ class M3PO(ModelPolicyState):
         parts = {"policy_loss": pg.item(), "value_loss": v_loss.item(), "entropy": entropy.item()}
         if c.mean_reg > 0:
             logits = self.model.mean_logits(z, e)
-            loss = loss + c.mean_reg * logits.pow(2).mean()
+            loss = loss + c.mean_reg * logits.pow(2).sum(-1).mean()  # per action entry, averaged over states
             parts["mean_logit_abs_max"] = logits.detach().abs().max().item()
         # the latent's spread over the minibatch: the untrained one is nearly uniform (~0.004); near 0 later on,
         # it has collapsed to one point and the policy acts the same in every state (BENCHMARKS.md, "Where runs
