@@ -14,10 +14,17 @@ from pathlib import Path
 from kgm3po.train.run_log import TENSORBOARD_DIR
 
 SCALARS_NAME = "scalars.json"
-SCALAR_PREFIXES = ("eval/", "train/reward/", "train/latent_std", "train/consistency_loss")
+SCALAR_PREFIXES = (
+    "eval/",
+    "train/reward/",
+    "train/latent_std",
+    "train/consistency_loss",
+    "train/mean_logit_abs_max",
+)
 """Which TensorBoard tags ``scalars.json`` keeps: every evaluation series (scores, success, stage shares), the
-training reward's per-term episode sums, and the two series that show a collapsed latent (its spread over the
-minibatch, and a consistency loss of exactly 0)."""
+training reward's per-term episode sums, the two series that show a collapsed latent (its spread over the
+minibatch, and a consistency loss of exactly 0), and, where ``mean_reg`` is on, how deep into its tanh the
+policy mean has gone."""
 DIGITS = 4
 
 
