@@ -90,9 +90,9 @@ class M3POConfig(AgentConfig):
     can explore the gripper where letting go pays and keep it still where an opening drops what it carries."""
     mean_reg: float = 0.0
     """Weight of a penalty on the squared policy mean before its tanh, per action entry (0: none; the original
-    SAC code's ``policy_mean_reg_weight`` is 1e-3 over the mean of the entries). Where the tanh saturates its slope vanishes, so an action entry held at
-    one bound for a whole stage (the gripper closed through a carry) can no longer be moved by the advantage of
-    the next stage (BENCHMARKS.md, "Why the release is not explored")."""
+    SAC code's ``policy_mean_reg_weight`` is 1e-3 over the mean of the entries). Where the tanh saturates its
+    slope vanishes, so an entry held at one bound for a whole stage (the gripper closed through a carry) can no
+    longer be moved by the advantage of the next stage (BENCHMARKS.md, "Lever 13")."""
     planner: bool = True
     """Ablation switch: MPPI planning during collection."""
     p_plan_start: float = 0.5
