@@ -24,7 +24,8 @@ FROZEN: dict[str, Any] = {
 runs at them): runs made with others are reported apart (``report.build.run_variant``). The levers measured
 against them on seed 0 (expert-start resets, staged shaping, resets carrying the cube and the release slope on
 pick-place, milestones shaping, γ 0.95 and expert-start resets on the two cover tasks, a fifth of the resets past
-the cover at γ 0.95 on shell-pick) did no better, so the trainer's defaults are the best found; the early ones on
+the cover at γ 0.95 on shell-pick; a floor, a per-state spread and a bounded mean for the policy's gripper on
+pick-place) did no better, so the trainer's defaults are the best found; the early ones on
 the cover tasks ran on their first revision, whose clear test paid for pushing the cube along (BENCHMARKS.md,
 "Where runs get stuck")."""
 FROZEN_BY_TASK: dict[str, dict[str, Any]] = {
