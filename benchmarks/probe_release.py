@@ -7,8 +7,10 @@ po-pick-place), every gripper command of a sweep is held for up to three steps w
 commands let go of the cube (``grasped`` falls) and which put it in the bin (success). For each M3PO or
 KG-M3PO run given, its deterministic policy plays the same hand-overs; at every step with the cube over the
 bin the probe records the gripper entry's Gaussian (mean, standard deviation) and the chance that a sampled
-command falls below the release threshold, the way training explores. A second sweep caps the gripper command
-along the expert's own carry, from the lift to the bin: does carrying need a command near +1?
+command falls below the release threshold, the way training explores. With ``--planner`` the run's MPPI
+planner (its own world model, value and planner settings, as during collection) acts instead in the same
+hand-overs: does the learned model, searched, find the release the policy does not? A second sweep caps the
+gripper command along the expert's own carry, from the lift to the bin: does carrying need a command near +1?
 """
 
 from __future__ import annotations
@@ -21,9 +23,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from kgm3po.agents.planner import mppi
 from kgm3po.envs.registry import make_env
 from kgm3po.eval.agent import EVAL_SEED, AgentPolicy
 from kgm3po.eval.rollouts import Transition, play
+from kgm3po.models import obs_to_torch
 from kgm3po.tasks.stages import LIFT_CLEARANCE
 from kgm3po.train.trainer import load_run
 
@@ -155,6 +159,53 @@ def policy_at_the_bin(run: Path, episodes: int, thr: float) -> dict:
     }
 
 
+def planner_at_the_bin(run: Path, episodes: int, thr: float) -> dict:
+    """The run's MPPI planner acting at every step of the hand-overs, each plan from scratch with the run's
+    planner settings, as in collection; the gripper commands it gives over the bin and what they do."""
+    cfg, agent = load_run(run)
+    model = getattr(agent, "model", None)
+    if model is None or not hasattr(agent.cfg, "plan") or getattr(model, "memory", None) is not None:
+        raise SystemExit(f"{run}: --planner reads memoryless M3PO and KG-M3PO runs")
+    env = handed_env(cfg.task, cfg.robot, cfg.obs or "camera+kg", **cfg.env_settings)
+    grip: list[float] = []
+
+    def planned(obs: dict) -> np.ndarray:
+        with torch.no_grad():
+            z, e = model.encode(obs_to_torch(obs, add_batch_dim=True))
+            a = mppi(model, z, e, agent.cfg.plan, agent.cfg.gamma)[0]
+        grip.append(float(a[0, -1]))
+        return a[0].numpy().astype(np.float64)
+
+    over: list[bool] = []
+    released, succeeded = [], []
+
+    def on_step(_, t: Transition) -> None:
+        q = t.info["privileged"]
+        if t.action is None:
+            released.append(False)
+            succeeded.append(False)
+        else:
+            released[-1] |= q["grasped"] == 0.0 and q["above_bin"] > 0.0
+            succeeded[-1] |= q["success"] > 0.0
+        if not t.done:
+            over.append(q["over_bin"] > 0.0)
+
+    torch.manual_seed(EVAL_SEED)
+    play(env, planned, [EVAL_SEED + ep for ep in range(episodes)], on_step=on_step)
+    at_bin = np.array([g for g, o in zip(grip, over, strict=True) if o])
+    return {
+        "run": run.name,
+        "actor": "planner",
+        "episodes": episodes,
+        "steps_over_bin": len(at_bin),
+        "gripper_command_median": float(np.median(at_bin)) if len(at_bin) else None,
+        "gripper_command_min": float(at_bin.min()) if len(at_bin) else None,
+        "commands_below_threshold": float((at_bin < thr).mean()) if len(at_bin) else None,
+        "released_over_bin": float(np.mean(released)),
+        "success": float(np.mean(succeeded)),
+    }
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("runs", type=Path, nargs="*", help="M3PO or KG-M3PO runs (newest checkpoint, else policy.pt)")
@@ -162,6 +213,7 @@ def main() -> None:
     p.add_argument("--robot", default="franka")
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--sweep-episodes", type=int, default=10)
+    p.add_argument("--planner", action="store_true", help="also let each run's MPPI planner act in the hand-overs")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args()
     swept = sweep(args.task, args.robot, args.sweep_episodes)
@@ -173,6 +225,8 @@ def main() -> None:
     for c, r in carried.items():
         print(f"carry at command {c}: {r}")
     runs = [policy_at_the_bin(run, args.episodes, thr) for run in args.runs]
+    if args.planner:
+        runs += [planner_at_the_bin(run, args.episodes, thr) for run in args.runs]
     for r in runs:
         print(json.dumps(r))
     if args.json is not None:
