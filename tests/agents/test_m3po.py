@@ -130,6 +130,36 @@ def test_the_mean_penalty_pulls_a_saturated_policy_mean_back_and_is_off_by_defau
         make_agent("m3po", venv.single_observation_space, 7, 5, {"mean_reg": -1.0})
 
 
+def test_the_demonstration_term_pulls_the_policy_mean_to_the_experts_action_and_needs_its_episodes(venv):
+    """With ``demo_coef`` each minibatch adds the squared distance of the policy mean to the expert's action
+    on the handed-over transitions: here a gripper command of -1 the policy does not give on its own."""
+    settings = {"size": "tiny", "rollout": 4, "epochs": 4, "minibatches": 1, "planner": False, "bonus": False}
+    torch.manual_seed(0)
+    ro = collect(make_agent("m3po", venv.single_observation_space, 7, 5, settings), venv, 4)
+    obs = obs_to_torch(venv.reset(seed=1)[0])
+    expert = torch.zeros(len(obs["task_id"]), 7)
+    expert[:, -1] = -1.0
+    gap = {}
+    for coef in (0.0, 1.0):
+        torch.manual_seed(0)
+        demo = {"demo_coef": coef, "demo_episodes": 1 if coef else 0, "demo_batch": 8}
+        agent = make_agent("m3po", venv.single_observation_space, 7, 5, {**settings, **demo})
+        if coef:
+            with pytest.raises(ValueError, match="no expert transitions were handed over"):
+                agent.update(ro)
+            agent.set_demos(obs, expert)
+        parts = agent.update(ro)
+        assert ("demo_loss" in parts) == (coef > 0)
+        with torch.no_grad():
+            mean = agent.model.policy(*agent.model.encode(obs))[0]
+        gap[coef] = (mean - expert).pow(2).sum(-1).mean().item()
+    assert gap[1.0] < gap[0.0] - 0.05
+    with pytest.raises(ValueError, match="go together"):
+        make_agent("m3po", venv.single_observation_space, 7, 5, {"demo_coef": 0.1})
+    with pytest.raises(ValueError, match="memory=none"):
+        make_agent("m3po", venv.single_observation_space, 7, 5, {"demo_coef": 0.1, "demo_episodes": 2, "memory": "gru"})
+
+
 def test_an_update_reports_the_latent_spread_and_a_collapsed_latent_reads_zero(venv):
     torch.manual_seed(0)
     settings = {"size": "tiny", "rollout": 4, "epochs": 1, "minibatches": 1, "planner": False}

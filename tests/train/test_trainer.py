@@ -256,6 +256,23 @@ def test_the_graph_ablations_and_the_memory_train_evaluate_and_resume(tmp_path: 
     assert 0 <= ev["normalized_score"] <= 1000
 
 
+def test_a_run_learning_from_demonstrations_plays_the_experts_episodes_and_replays_them_on_resume(tmp_path: Path):
+    """``demo_episodes`` / ``demo_coef``: the trainer plays the scripted expert before training, records how many
+    episodes succeeded in demos.json, the update logs its imitation loss, and a resume plays the same ones."""
+    run = tmp_path / "demos"
+    demo = ["--set", "demo_episodes=2", "--set", "demo_coef=0.1", "--set", "demo_batch=4"]
+    args = ["train", "--agent", "kg-m3po", "--checkpoint-every", "16", "--no-video", "--out", str(run), *demo]
+    kgm3po(*args, "--steps", "32", *TINY)
+    first = json.loads((run / "demos.json").read_text())
+    assert first["episodes"] == 2 and first["successful"] >= 1 and first["transitions"] >= 5
+    from kgm3po.report.scalars import read_scalars
+
+    assert read_scalars(run, ("train/demo_loss",))["train/demo_loss"]
+    kgm3po(*args, "--steps", "48", "--resume", *TINY)
+    assert json.loads((run / "demos.json").read_text()) == first
+    assert json.loads((run / "eval.json").read_text())["resumed_from"] == [32]
+
+
 def test_settings_record_the_revision_of_each_task_trained_on():
     from kgm3po.tasks import TASK_ORDER, task_class
     from kgm3po.train.trainer import TrainConfig

@@ -93,6 +93,18 @@ class M3POConfig(AgentConfig):
     SAC code's ``policy_mean_reg_weight`` is 1e-3 over the mean of the entries). Where the tanh saturates its
     slope vanishes, so an entry held at one bound for a whole stage (the gripper closed through a carry) can no
     longer be moved by the advantage of the next stage (BENCHMARKS.md, "Lever 13")."""
+    demo_episodes: int = 0
+    """Scripted-expert episodes the trainer plays from the task's own resets before training (their
+    successful ones' observations and actions) for ``demo_coef``; 0: none."""
+    demo_coef: float = 0.0
+    """Weight of a behaviour-cloning term on those transitions, the squared distance between the policy mean
+    and the expert's action summed over action entries (0: off), annealed linearly to 0 over
+    ``demo_fraction`` of the budget. Demonstrations beside the policy gradient (DAPG, Rajeswaran et al. 2018)
+    teach a stage the policy's own samples reach too rarely, such as pick-place's release (BENCHMARKS.md,
+    "Lever 14")."""
+    demo_fraction: float = 1.0
+    demo_batch: int = 64
+    """Expert transitions per minibatch of the update."""
     planner: bool = True
     """Ablation switch: MPPI planning during collection."""
     p_plan_start: float = 0.5
@@ -147,12 +159,26 @@ class M3POConfig(AgentConfig):
         "memory_dim": (1, None),
         "gripper_std_min": (0.0, None),
         "mean_reg": (0.0, None),
+        "demo_episodes": (0, None),
+        "demo_coef": (0.0, None),
+        "demo_fraction": (0.0, 1.0),
+        "demo_batch": (1, None),
     }
     choices: ClassVar[dict[str, tuple[Any, ...]]] = {
         "size": tuple(MODEL_SIZES),
         "memory": ("none", "gru"),
         "policy_std": ("global", "state"),
     }
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if (self.demo_coef > 0) != (self.demo_episodes > 0):
+            raise ValueError(
+                f"demo_coef ({self.demo_coef}) and demo_episodes ({self.demo_episodes}) go together: "
+                "both > 0, or both 0"
+            )
+        if self.demo_coef > 0 and self.memory != "none":
+            raise ValueError("demo_coef needs memory=none: the expert's transitions carry no recurrent state")
 
 
 class M3PO(ModelPolicyState):
@@ -190,6 +216,15 @@ class M3PO(ModelPolicyState):
         self.bonus_scale = RunningScale()
         self.action_dim = action_dim
         self.progress = 0.0
+        self.demos: tuple[dict[str, Any], torch.Tensor] | None = None
+        """The expert's (observations, actions) for ``demo_coef`` (``set_demos``); not checkpointed: the trainer
+        plays the same episodes again on a resume."""
+
+    def set_demos(self, obs: dict[str, Any], actions: torch.Tensor) -> None:
+        """Hand over the scripted expert's transitions (observations batched, actions (D, A) in [-1, 1])."""
+        if len(actions) == 0:
+            raise ValueError("set_demos got no expert transitions: no demonstration episode succeeded")
+        self.demos = (obs, actions.float())
 
     # ---------------------------------------------------------------- schedules
     @property
@@ -201,6 +236,11 @@ class M3PO(ModelPolicyState):
     def beta(self) -> float:
         c = self.cfg
         return linear_schedule(c.beta_start, c.beta_end, c.beta_fraction, self.progress) if c.bonus else 0.0
+
+    @property
+    def demo_weight(self) -> float:
+        c = self.cfg
+        return linear_schedule(c.demo_coef, 0.0, c.demo_fraction, self.progress) if c.demo_coef > 0 else 0.0
 
     # ---------------------------------------------------------------- acting
     @torch.no_grad()
@@ -373,6 +413,15 @@ class M3PO(ModelPolicyState):
             logits = self.model.mean_logits(z, e)
             loss = loss + c.mean_reg * logits.pow(2).sum(-1).mean()  # per action entry, averaged over states
             parts["mean_logit_abs_max"] = logits.detach().abs().max().item()
+        if self.demo_weight > 0:
+            if self.demos is None:
+                raise ValueError("demo_coef > 0 but no expert transitions were handed over (set_demos)")
+            demo_obs, demo_actions = self.demos
+            pick = torch.randint(len(demo_actions), (c.demo_batch,))
+            zd, ed = self.model.encode(index(demo_obs, pick))
+            bc = (self.model.policy(zd, ed)[0] - demo_actions[pick]).pow(2).sum(-1).mean()
+            loss = loss + self.demo_weight * bc
+            parts["demo_loss"] = bc.item()
         # the latent's spread over the minibatch: the untrained one is nearly uniform (~0.004); near 0 later on,
         # it has collapsed to one point and the policy acts the same in every state (BENCHMARKS.md, "Where runs
         # get stuck")

@@ -20,11 +20,12 @@ SCALAR_PREFIXES = (
     "train/latent_std",
     "train/consistency_loss",
     "train/mean_logit_abs_max",
+    "train/demo_loss",
 )
 """Which TensorBoard tags ``scalars.json`` keeps: every evaluation series (scores, success, stage shares), the
 training reward's per-term episode sums, the two series that show a collapsed latent (its spread over the
 minibatch, and a consistency loss of exactly 0), and, where ``mean_reg`` is on, how deep into its tanh the
-policy mean has gone."""
+policy mean has gone; where ``demo_coef`` is on, how far the policy is from the expert's actions."""
 DIGITS = 4
 
 

@@ -40,6 +40,7 @@ from kgm3po.tasks.curriculum import describe, preset_terms, without_pinned
 from kgm3po.train.checkpoint import CheckpointManager, capture_rng, load_checkpoint, restore_rng, save_checkpoint
 from kgm3po.train.collect import VectorCollector
 from kgm3po.train.cost import RunCost
+from kgm3po.train.demos import DEMOS_NAME, expert_demos
 from kgm3po.train.frozen import FROZEN_BY_TASK_ON, FROZEN_ON, frozen_by_task, frozen_for
 from kgm3po.train.revisions import SETTINGS_KEY, task_revisions
 from kgm3po.train.run_dir import check_resume, load_config, make_run_dir, save_config, write_json
@@ -372,6 +373,11 @@ def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) ->
             ended = getattr(agent, "episodes_ended", None)
             if ended is not None:  # the in-flight episodes restart (no env physics is saved): per-env state too
                 ended(np.ones(cfg.num_envs, dtype=bool))
+        demo_episodes = getattr(getattr(agent, "cfg", None), "demo_episodes", 0)
+        if demo_episodes:  # the same episodes on a resume: their seeds are the run's own
+            demo_obs, demo_actions, counts = expert_demos(cfg, demo_episodes)
+            agent.set_demos(demo_obs, demo_actions)
+            write_json(run_dir / DEMOS_NAME, counts)
         log = RunLogger(run_dir, resume_step=prog.step if resume else None)
         # One intra-op thread while acting: the env workers hold the cores then, and OpenMP threads spinning
         # against busy cores made a batch-2 conv stack 100x slower on 2 cores. During the update the workers

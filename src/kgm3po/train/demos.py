@@ -1,0 +1,67 @@
+"""The scripted expert's transitions for an agent that learns from demonstrations (M3PO's ``demo_coef``).
+
+The expert plays ``episodes`` episodes from the task's own resets (training split, the run's randomisation
+and graph settings, no curriculum) with seeds of their own, so a resumed run plays the same ones again; the
+observations and clipped actions of the episodes it finishes successfully are what the agent imitates.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from kgm3po.envs.registry import make_env
+from kgm3po.models import obs_to_torch
+
+DEMOS_NAME = "demos.json"
+"""Beside a run that learns from demonstrations: how many expert episodes it played, succeeded and gave."""
+DEMO_SEED = 500_000
+"""Episode ``k`` of a run with seed ``s`` resets with ``DEMO_SEED + 1000 * s + k`` (evaluation uses 100,000 on)."""
+
+
+def _copy(obs: Any) -> Any:
+    if isinstance(obs, dict):
+        return {k: _copy(v) for k, v in obs.items()}
+    return np.array(obs, copy=True)
+
+
+def _stack(items: list[Any]) -> Any:
+    if isinstance(items[0], dict):
+        return {k: _stack([it[k] for it in items]) for k in items[0]}
+    return np.stack(items)
+
+
+def expert_demos(cfg: Any, episodes: int) -> tuple[dict[str, Any], torch.Tensor, dict[str, int]]:
+    """(observations batched as tensors, actions (D, A), counts) of the expert's successful episodes on the
+    run's tasks (``TrainConfig``; episodes interleaved over its tasks). The global torch and NumPy random
+    states are left as they were, so a run's own stream does not depend on the demonstrations."""
+    obs_out: list[dict] = []
+    act_out: list[np.ndarray] = []
+    ok = 0
+    np_state = np.random.get_state()
+    with torch.random.fork_rng(devices=[]):
+        envs = {t: make_env(t, cfg.robot, obs_mode=cfg.obs, **cfg.env_settings) for t in cfg.tasks}
+        for k in range(episodes):
+            env = envs[cfg.tasks[k % len(cfg.tasks)]]
+            obs, _ = env.reset(seed=DEMO_SEED + 1000 * cfg.seed + k)
+            expert = env.task.expert()
+            expert.reset()
+            seen, done, info = [], False, {"success": False}
+            while not done:
+                action = np.clip(expert.act(env.sim, env.task), -1.0, 1.0).astype(np.float32)
+                seen.append((_copy(obs), action))
+                obs, _, terminated, truncated, info = env.step(action)
+                done = terminated or truncated
+            if info["success"]:
+                ok += 1
+                obs_out += [o for o, _ in seen]
+                act_out += [a for _, a in seen]
+        for env in envs.values():
+            env.close()
+    np.random.set_state(np_state)
+    counts = {"episodes": episodes, "successful": ok, "transitions": len(act_out)}
+    if not act_out:
+        return {}, torch.zeros(0, 0), counts
+    return obs_to_torch(_stack(obs_out)), torch.as_tensor(np.stack(act_out)), counts
