@@ -271,6 +271,10 @@ def test_a_run_learning_from_demonstrations_plays_the_experts_episodes_and_repla
     kgm3po(*args, "--steps", "48", "--resume", *TINY)
     assert json.loads((run / "demos.json").read_text()) == first
     assert json.loads((run / "eval.json").read_text())["resumed_from"] == [32]
+    from kgm3po.report.build import export_compact
+
+    (exported,) = export_compact(tmp_path, tmp_path / "compact", policies=False)
+    assert json.loads((exported / "demos.json").read_text()) == first
 
 
 def test_settings_record_the_revision_of_each_task_trained_on():

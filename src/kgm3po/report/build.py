@@ -46,7 +46,15 @@ from kgm3po.train.trainer import SHAPINGS, training_reward_weights
 THRESHOLD = 600.0
 BOOTSTRAP_REPS = 2000
 PAIR = (("m3po", "camera"), ("kg-m3po", "camera+kg"))
-COMPACT_FILES = ("config.json", "settings.json", "metrics.csv", "eval.json", "summary.json", "eval-novel.json")
+COMPACT_FILES = (
+    "config.json",
+    "settings.json",
+    "metrics.csv",
+    "eval.json",
+    "summary.json",
+    "eval-novel.json",
+    "demos.json",
+)
 """What a committed result keeps of a run directory besides ``scalars.json`` and ``policy.pt`` (no checkpoints, no
 TensorBoard event files)."""
 
