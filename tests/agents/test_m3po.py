@@ -156,8 +156,32 @@ def test_the_demonstration_term_pulls_the_policy_mean_to_the_experts_action_and_
     assert gap[1.0] < gap[0.0] - 0.05
     with pytest.raises(ValueError, match="go together"):
         make_agent("m3po", venv.single_observation_space, 7, 5, {"demo_coef": 0.1})
-    with pytest.raises(ValueError, match="memory=none"):
-        make_agent("m3po", venv.single_observation_space, 7, 5, {"demo_coef": 0.1, "demo_episodes": 2, "memory": "gru"})
+
+
+def test_with_memory_the_demonstration_term_replays_whole_expert_episodes_through_the_gru(venv):
+    """``memory=gru``: the expert's transitions are replayed as episodes from a zero memory, so the term needs
+    their lengths, its gradient reaches the GRU, and an update pulls the sequence's policy means to the expert."""
+    settings = {"size": "tiny", "rollout": 4, "epochs": 4, "minibatches": 1, "planner": False, "bonus": False}
+    demo = {"memory": "gru", "demo_coef": 1.0, "demo_episodes": 1, "demo_batch": 8}
+    torch.manual_seed(0)
+    agent = make_agent("m3po", venv.single_observation_space, 7, 5, {**settings, **demo})
+    ro = collect(agent, venv, 4)
+    obs = obs_to_torch(venv.reset(seed=1)[0])  # the envs' first observations, read as one episode
+    n = len(obs["task_id"])
+    expert = torch.zeros(n, 7)
+    expert[:, -1] = -1.0
+    with pytest.raises(ValueError, match="episode lengths"):
+        agent.set_demos(obs, expert)
+    with pytest.raises(ValueError, match="sum to"):
+        agent.set_demos(obs, expert, torch.tensor([n - 1]))
+    agent.set_demos(obs, expert, torch.tensor([n]))
+    agent.model.zero_grad()
+    before = agent._demo_loss()
+    before.backward()
+    assert agent.model.memory.weight_hh.grad.abs().sum() > 0
+    assert "demo_loss" in agent.update(ro)
+    with torch.no_grad():
+        assert agent._demo_loss().item() < before.item() - 0.05
 
 
 def test_an_update_reports_the_latent_spread_and_a_collapsed_latent_reads_zero(venv):

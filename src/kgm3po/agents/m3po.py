@@ -103,8 +103,10 @@ class M3POConfig(AgentConfig):
     teach a stage the policy's own samples reach too rarely, such as pick-place's release (BENCHMARKS.md,
     "Lever 14")."""
     demo_fraction: float = 1.0
+    """Share of the budget over which ``demo_coef`` anneals to 0."""
     demo_batch: int = 64
-    """Expert transitions per minibatch of the update."""
+    """Expert transitions per minibatch of the update; with ``memory=gru``, whole expert episodes of about as
+    many transitions in all (at least one), run through the memory from its zero start."""
     planner: bool = True
     """Ablation switch: MPPI planning during collection."""
     p_plan_start: float = 0.5
@@ -177,8 +179,6 @@ class M3POConfig(AgentConfig):
                 f"demo_coef ({self.demo_coef}) and demo_episodes ({self.demo_episodes}) go together: "
                 "both > 0, or both 0"
             )
-        if self.demo_coef > 0 and self.memory != "none":
-            raise ValueError("demo_coef needs memory=none: the expert's transitions carry no recurrent state")
 
 
 class M3PO(ModelPolicyState):
@@ -219,12 +219,21 @@ class M3PO(ModelPolicyState):
         self.demos: tuple[dict[str, Any], torch.Tensor] | None = None
         """The expert's (observations, actions) for ``demo_coef`` (``set_demos``); not checkpointed: the trainer
         plays the same episodes again on a resume."""
+        self.demo_starts: torch.Tensor | None = None
+        """Where each expert episode starts among those transitions (memory: they are replayed as sequences)."""
 
-    def set_demos(self, obs: dict[str, Any], actions: torch.Tensor) -> None:
-        """Hand over the scripted expert's transitions (observations batched, actions (D, A) in [-1, 1])."""
+    def set_demos(self, obs: dict[str, Any], actions: torch.Tensor, lengths: torch.Tensor | None = None) -> None:
+        """Hand over the scripted expert's transitions (observations batched, actions (D, A) in [-1, 1]), one
+        episode after another with ``lengths`` (E,) summing to D; an agent with memory needs the lengths."""
         if len(actions) == 0:
             raise ValueError("set_demos got no expert transitions: no demonstration episode succeeded")
+        if lengths is None and self.model.memory is not None:
+            raise ValueError("set_demos needs the episode lengths with memory=gru: it replays whole episodes")
+        if lengths is not None and int(lengths.sum()) != len(actions):
+            raise ValueError(f"set_demos: episode lengths sum to {int(lengths.sum())}, not {len(actions)}")
         self.demos = (obs, actions.float())
+        if lengths is not None:
+            self.demo_starts = torch.cat([torch.zeros(1, dtype=torch.long), lengths.long().cumsum(0)])
 
     # ---------------------------------------------------------------- schedules
     @property
@@ -378,6 +387,30 @@ class M3PO(ModelPolicyState):
             out["memory_out"] = torch.cat(memories, 1)
         return out
 
+    def _demo_loss(self) -> torch.Tensor:
+        """Squared distance of the policy mean to the expert's action, summed over action entries, averaged
+        over a random draw of ``demo_batch`` expert transitions; with memory, over whole expert episodes
+        (padded to the longest, the padding masked out) run through the memory from zero."""
+        c = self.cfg
+        demo_obs, demo_actions = self.demos  # type: ignore[misc]
+        if self.model.memory is None:
+            pick = torch.randint(len(demo_actions), (c.demo_batch,))
+            zd, ed = self.model.encode(index(demo_obs, pick))
+            return (self.model.policy(zd, ed)[0] - demo_actions[pick]).pow(2).sum(-1).mean()
+        starts = self.demo_starts  # type: ignore[assignment]
+        lengths = starts[1:] - starts[:-1]
+        k = max(1, round(c.demo_batch / lengths.float().mean().item()))
+        episodes = torch.randint(len(lengths), (k,))
+        T = int(lengths[episodes].max())
+        step = torch.arange(T)[:, None]
+        valid = step < lengths[episodes][None, :]  # (T, k)
+        ids = starts[episodes][None, :] + torch.minimum(step, lengths[episodes][None, :] - 1)
+        first = torch.zeros(T, k)
+        first[0] = 1.0
+        zd, ed, _ = self.model.encode_sequence(index(demo_obs, ids), torch.zeros(k, c.memory_dim), first)
+        err = (self.model.policy(zd, ed)[0] - demo_actions[ids]).pow(2).sum(-1)
+        return err[valid].mean()
+
     def _loss(
         self,
         ro: Rollout,
@@ -416,10 +449,7 @@ class M3PO(ModelPolicyState):
         if self.demo_weight > 0:
             if self.demos is None:
                 raise ValueError("demo_coef > 0 but no expert transitions were handed over (set_demos)")
-            demo_obs, demo_actions = self.demos
-            pick = torch.randint(len(demo_actions), (c.demo_batch,))
-            zd, ed = self.model.encode(index(demo_obs, pick))
-            bc = (self.model.policy(zd, ed)[0] - demo_actions[pick]).pow(2).sum(-1).mean()
+            bc = self._demo_loss()
             loss = loss + self.demo_weight * bc
             parts["demo_loss"] = bc.item()
         # the latent's spread over the minibatch: the untrained one is nearly uniform (~0.004); near 0 later on,

@@ -2,7 +2,8 @@
 
 The expert plays ``episodes`` episodes from the task's own resets (training split, the run's randomisation
 and graph settings, no curriculum) with seeds of their own, so a resumed run plays the same ones again; the
-observations and clipped actions of the episodes it finishes successfully are what the agent imitates.
+observations and clipped actions of the episodes it finishes successfully are what the agent imitates, in
+order, with each episode's length (an agent with memory replays them as sequences).
 """
 
 from __future__ import annotations
@@ -33,12 +34,14 @@ def _stack(items: list[Any]) -> Any:
     return np.stack(items)
 
 
-def expert_demos(cfg: Any, episodes: int) -> tuple[dict[str, Any], torch.Tensor, dict[str, int]]:
-    """(observations batched as tensors, actions (D, A), counts) of the expert's successful episodes on the
-    run's tasks (``TrainConfig``; episodes interleaved over its tasks). The global torch and NumPy random
-    states are left as they were, so a run's own stream does not depend on the demonstrations."""
+def expert_demos(cfg: Any, episodes: int) -> tuple[dict[str, Any], torch.Tensor, torch.Tensor, dict[str, int]]:
+    """(observations batched as tensors, actions (D, A), episode lengths (E,), counts) of the expert's
+    successful episodes on the run's tasks (``TrainConfig``; episodes interleaved over its tasks), one episode
+    after another. The global torch and NumPy random states are left as they were, so a run's own stream does
+    not depend on the demonstrations."""
     obs_out: list[dict] = []
     act_out: list[np.ndarray] = []
+    lengths: list[int] = []
     ok = 0
     np_state = np.random.get_state()
     with torch.random.fork_rng(devices=[]):
@@ -58,10 +61,11 @@ def expert_demos(cfg: Any, episodes: int) -> tuple[dict[str, Any], torch.Tensor,
                 ok += 1
                 obs_out += [o for o, _ in seen]
                 act_out += [a for _, a in seen]
+                lengths.append(len(seen))
         for env in envs.values():
             env.close()
     np.random.set_state(np_state)
     counts = {"episodes": episodes, "successful": ok, "transitions": len(act_out)}
     if not act_out:
-        return {}, torch.zeros(0, 0), counts
-    return obs_to_torch(_stack(obs_out)), torch.as_tensor(np.stack(act_out)), counts
+        return {}, torch.zeros(0, 0), torch.zeros(0, dtype=torch.long), counts
+    return obs_to_torch(_stack(obs_out)), torch.as_tensor(np.stack(act_out)), torch.tensor(lengths), counts

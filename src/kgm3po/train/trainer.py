@@ -375,8 +375,8 @@ def _loop(cfg: TrainConfig, run_dir: Path, rng, resume: bool, progress: bool) ->
                 ended(np.ones(cfg.num_envs, dtype=bool))
         demo_episodes = getattr(getattr(agent, "cfg", None), "demo_episodes", 0)
         if demo_episodes:  # the same episodes on a resume: their seeds are the run's own
-            demo_obs, demo_actions, counts = expert_demos(cfg, demo_episodes)
-            agent.set_demos(demo_obs, demo_actions)
+            demo_obs, demo_actions, demo_lengths, counts = expert_demos(cfg, demo_episodes)
+            agent.set_demos(demo_obs, demo_actions, demo_lengths)
             write_json(run_dir / DEMOS_NAME, counts)
         log = RunLogger(run_dir, resume_step=prog.step if resume else None)
         # One intra-op thread while acting: the env workers hold the cores then, and OpenMP threads spinning
