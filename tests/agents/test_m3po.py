@@ -154,6 +154,9 @@ def test_the_demonstration_term_pulls_the_policy_mean_to_the_experts_action_and_
             mean = agent.model.policy(*agent.model.encode(obs))[0]
         gap[coef] = (mean - expert).pow(2).sum(-1).mean().item()
     assert gap[1.0] < gap[0.0] - 0.05
+    held = make_agent("m3po", venv.single_observation_space, 7, 5, {**settings, **demo, "demo_coef_end": 0.25})
+    held.progress = 1.0
+    assert held.demo_weight == 0.25 and agent.demo_weight == pytest.approx(1.0 - agent.progress)
     with pytest.raises(ValueError, match="go together"):
         make_agent("m3po", venv.single_observation_space, 7, 5, {"demo_coef": 0.1})
 

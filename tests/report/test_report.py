@@ -49,7 +49,10 @@ def _run(
                None, variant)  # fmt: skip
 
 
-def test_stage_table_and_provenance_keep_variants_apart():
+def test_stage_table_and_provenance_keep_variants_apart(monkeypatch):
+    from kgm3po.train import frozen
+
+    monkeypatch.delitem(frozen.FROZEN_BY_TASK, "pick-place", raising=False)  # the trainer's defaults: the main row
     shares = {"reach": 1.0, "grasp": 0.5, "lift": 0.5, "over_bin": 0.0, "in_bin": 0.0}
     runs = [_run(0, "", shares, "4.2.0"), _run(1, "", None, None), _run(0, "curriculum=expert-starts", shares, "4.2.0")]
     _, _, rows = stage_table(runs)

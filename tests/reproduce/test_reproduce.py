@@ -59,10 +59,10 @@ def test_the_controls_plan_runs_each_switch_on_its_tasks_and_seeds():
         ("shell-pick", "m3po", "gru"): 3, ("shell-pick", "m3po", ""): 3,
     }  # fmt: skip
     assert len({r.name for r in runs}) == len(runs) == 18
-    single = {r.name for r in grid("single-task", "cpu", seeds=3)}
+    single = {r.name: r.train_args(Path("x")) for r in grid("single-task", "cpu", seeds=3)}
     for r in runs:  # a switch travels as a --set value; a run without one is the single-task grid's own cell
         args = r.train_args(Path("x"))
-        assert (r.switch in args) if r.switch else (r.name in single and "--set" not in args)
+        assert (r.switch in args) if r.switch else (args == single.get(r.name))
         assert (f"-{r.tag}-s" in r.name) == bool(r.tag)
     assert len(grid("controls", "cpu", seeds=1, tasks=["pick-place"])) == 2
 

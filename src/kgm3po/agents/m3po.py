@@ -103,7 +103,11 @@ class M3POConfig(AgentConfig):
     teach a stage the policy's own samples reach too rarely, such as pick-place's release (BENCHMARKS.md,
     "Lever 14")."""
     demo_fraction: float = 1.0
-    """Share of the budget over which ``demo_coef`` anneals to 0."""
+    """Share of the budget over which ``demo_coef`` anneals to ``demo_coef_end``."""
+    demo_coef_end: float = 0.0
+    """The demonstration term's weight from the end of ``demo_fraction`` on (0: it vanishes; ``demo_coef``: held
+    all run). On shell-pick the policy learned the stages after the cover while the term was strong and lost
+    them as it faded (BENCHMARKS.md, "Lever 14")."""
     demo_batch: int = 64
     """Expert transitions per minibatch of the update; with ``memory=gru``, whole expert episodes of about as
     many transitions in all (at least one), run through the memory from its zero start."""
@@ -164,6 +168,7 @@ class M3POConfig(AgentConfig):
         "demo_episodes": (0, None),
         "demo_coef": (0.0, None),
         "demo_fraction": (0.0, 1.0),
+        "demo_coef_end": (0.0, None),
         "demo_batch": (1, None),
     }
     choices: ClassVar[dict[str, tuple[Any, ...]]] = {
@@ -249,7 +254,7 @@ class M3PO(ModelPolicyState):
     @property
     def demo_weight(self) -> float:
         c = self.cfg
-        return linear_schedule(c.demo_coef, 0.0, c.demo_fraction, self.progress) if c.demo_coef > 0 else 0.0
+        return linear_schedule(c.demo_coef, c.demo_coef_end, c.demo_fraction, self.progress) if c.demo_coef > 0 else 0.0
 
     # ---------------------------------------------------------------- acting
     @torch.no_grad()
