@@ -18,7 +18,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -106,6 +108,27 @@ def threshold(swept: dict) -> float:
     return (min(held) + max(freed)) / 2
 
 
+def hand_over_log() -> tuple[list[bool], list[bool], list[bool], Callable[[Any, Transition], None]]:
+    """(over the bin per state an action is asked for, let go over the bin per episode, success per episode,
+    the ``play`` callback that fills them)."""
+    over: list[bool] = []
+    released: list[bool] = []
+    succeeded: list[bool] = []
+
+    def on_step(_: Any, t: Transition) -> None:
+        q = t.info["privileged"]
+        if t.action is None:
+            released.append(False)
+            succeeded.append(False)
+        else:
+            released[-1] |= q["grasped"] == 0.0 and q["above_bin"] > 0.0
+            succeeded[-1] |= q["success"] > 0.0
+        if not t.done:  # the policy is asked for an action in this state next
+            over.append(q["over_bin"] > 0.0)
+
+    return over, released, succeeded, on_step
+
+
 def policy_at_the_bin(run: Path, episodes: int, thr: float) -> dict:
     """The run's gripper Gaussian at the steps its deterministic policy holds the cube over the bin."""
     cfg, agent = load_run(run)
@@ -123,20 +146,7 @@ def policy_at_the_bin(run: Path, episodes: int, thr: float) -> dict:
         return mean, log_std
 
     model.policy = recorded
-    over: list[bool] = []
-    released, succeeded = [], []
-
-    def on_step(_, t: Transition) -> None:
-        q = t.info["privileged"]
-        if t.action is None:
-            released.append(False)
-            succeeded.append(False)
-        else:
-            released[-1] |= q["grasped"] == 0.0 and q["above_bin"] > 0.0
-            succeeded[-1] |= q["success"] > 0.0
-        if not t.done:  # the policy is asked for an action in this state next
-            over.append(q["over_bin"] > 0.0)
-
+    over, released, succeeded, on_step = hand_over_log()
     torch.manual_seed(EVAL_SEED)
     play(env, AgentPolicy(agent), [EVAL_SEED + ep for ep in range(episodes)], on_step=on_step)
     model.policy = policy
@@ -176,20 +186,7 @@ def planner_at_the_bin(run: Path, episodes: int, thr: float) -> dict:
         grip.append(float(a[0, -1]))
         return a[0].numpy().astype(np.float64)
 
-    over: list[bool] = []
-    released, succeeded = [], []
-
-    def on_step(_, t: Transition) -> None:
-        q = t.info["privileged"]
-        if t.action is None:
-            released.append(False)
-            succeeded.append(False)
-        else:
-            released[-1] |= q["grasped"] == 0.0 and q["above_bin"] > 0.0
-            succeeded[-1] |= q["success"] > 0.0
-        if not t.done:
-            over.append(q["over_bin"] > 0.0)
-
+    over, released, succeeded, on_step = hand_over_log()
     torch.manual_seed(EVAL_SEED)
     play(env, planned, [EVAL_SEED + ep for ep in range(episodes)], on_step=on_step)
     at_bin = np.array([g for g, o in zip(grip, over, strict=True) if o])
