@@ -98,7 +98,7 @@ class M3POConfig(AgentConfig):
     successful ones' observations and actions) for ``demo_coef``; 0: none."""
     demo_coef: float = 0.0
     """Weight of a behaviour-cloning term on those transitions, the squared distance between the policy mean
-    and the expert's action summed over action entries (0: off), annealed linearly to 0 over
+    and the expert's action summed over action entries (0: off), annealed linearly to ``demo_coef_end`` over
     ``demo_fraction`` of the budget. Demonstrations beside the policy gradient (DAPG, Rajeswaran et al. 2018)
     teach a stage the policy's own samples reach too rarely, such as pick-place's release (BENCHMARKS.md,
     "Lever 14")."""
