@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from kgm3po.envs.registry import make_env
+from kgm3po.eval.rollouts import Transition, play, policy_fn
 from kgm3po.models import obs_to_torch
 
 DEMOS_NAME = "demos.json"
@@ -34,6 +35,24 @@ def _stack(items: list[Any]) -> Any:
     return np.stack(items)
 
 
+def _expert_episode(env: Any, seed: int, policy_seed: int) -> tuple[bool, list[tuple[dict, np.ndarray]]]:
+    """(success, (observation, clipped action) per step) of one scripted-expert episode from ``seed``."""
+    expert_act, expert_reset = policy_fn(env, "expert", policy_seed)
+    seen: list[tuple[dict, np.ndarray]] = []
+    before: list[dict] = []  # the observation the next action is taken in
+
+    def on_step(_: Any, t: Transition) -> None:
+        if t.action is not None:
+            seen.append((before[-1], t.action))
+        before.append(_copy(t.obs))
+
+    def act(_obs: dict) -> np.ndarray:
+        return np.clip(expert_act(), -1.0, 1.0).astype(np.float32)
+
+    stats = play(env, act, [seed], on_reset=expert_reset, on_step=on_step)
+    return stats.successes[0], seen
+
+
 def expert_demos(cfg: Any, episodes: int) -> tuple[dict[str, Any], torch.Tensor, torch.Tensor, dict[str, int]]:
     """(observations batched as tensors, actions (D, A), episode lengths (E,), counts) of the expert's
     successful episodes on the run's tasks (``TrainConfig``; episodes interleaved over its tasks), one episode
@@ -48,16 +67,8 @@ def expert_demos(cfg: Any, episodes: int) -> tuple[dict[str, Any], torch.Tensor,
         envs = {t: make_env(t, cfg.robot, obs_mode=cfg.obs, **cfg.env_settings) for t in cfg.tasks}
         for k in range(episodes):
             env = envs[cfg.tasks[k % len(cfg.tasks)]]
-            obs, _ = env.reset(seed=DEMO_SEED + 1000 * cfg.seed + k)
-            expert = env.task.expert()
-            expert.reset()
-            seen, done, info = [], False, {"success": False}
-            while not done:
-                action = np.clip(expert.act(env.sim, env.task), -1.0, 1.0).astype(np.float32)
-                seen.append((_copy(obs), action))
-                obs, _, terminated, truncated, info = env.step(action)
-                done = terminated or truncated
-            if info["success"]:
+            success, seen = _expert_episode(env, DEMO_SEED + 1000 * cfg.seed + k, cfg.seed)
+            if success:
                 ok += 1
                 obs_out += [o for o, _ in seen]
                 act_out += [a for _, a in seen]
